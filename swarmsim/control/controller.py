@@ -1,0 +1,83 @@
+"""Route transportation controllers C_T (paper Fig. 6).
+
+Each route ``e`` maps its imbalance signal ``y_c^e`` to a guidance probability
+``u_c^e = f(L_e * y_c^e)`` with a dead zone: ``u_c^e = 0`` when ``|y_c^e| < delta_e``.
+With the dead zone the controller-actuator cascade is output strictly passive with
+index ``delta_e`` (eq. 46, NOTES.md); without it (``delta_e = 0``) only passive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmsim.control.normalizers import Normalizer, make_normalizer
+
+__all__ = ["LAWS", "RouteControllers"]
+
+#: Control laws: the paper's consensus algorithm [22] and Procedures 1 and 2.
+LAWS = ("consensus", "procedure1", "procedure2")
+
+
+@dataclass(frozen=True, eq=False)
+class RouteControllers:
+    """The controllers of all ``M`` routes, vectorized over the last axis.
+
+    Attributes
+    ----------
+    normalizer:
+        Name of the normalizer (``arctan``, ``tanh``, ``linear``).
+    gain:
+        ``(M,)`` control gains ``L`` (1 / units of material).
+    delta:
+        ``(M,)`` dead-zone half-widths ``delta`` in units of material (0 = no dead zone).
+    theta_max:
+        Saturation threshold of the ``linear`` normalizer.
+    """
+
+    normalizer: str
+    gain: np.ndarray
+    delta: np.ndarray
+    theta_max: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "gain", np.asarray(self.gain, dtype=float))
+        object.__setattr__(self, "delta", np.asarray(self.delta, dtype=float))
+        object.__setattr__(self, "_f", make_normalizer(self.normalizer, self.theta_max))
+        if (self.gain <= 0).any() or not np.isfinite(self.gain).all():
+            raise ValueError(f"control gains must be finite and > 0, got {self.gain}")
+        if (self.delta < 0).any() or not np.isfinite(self.delta).all():
+            raise ValueError(f"dead zones delta must be finite and >= 0, got {self.delta}")
+
+    @property
+    def f(self) -> Normalizer:
+        """The normalizer function."""
+        return self._f  # type: ignore[attr-defined]
+
+    def guidance(self, y_c: np.ndarray) -> np.ndarray:
+        """``u_c`` in [-1, 1] for imbalance signals ``y_c`` (``(..., M)``, units of material)."""
+        y_c = np.asarray(y_c, dtype=float)
+        u_c = self.f(y_c * self.gain)
+        u_c[np.abs(y_c) < self.delta] = 0.0
+        return u_c
+
+    @property
+    def has_dead_zone(self) -> bool:
+        """True when any route has a dead zone (``delta > 0``)."""
+        return bool((self.delta > 0).any())
+
+    def guidance_into(
+        self, y_c: np.ndarray, out: np.ndarray, scratch: np.ndarray, mask: np.ndarray
+    ) -> np.ndarray:
+        """In-place :meth:`guidance` for the simulator's hot loop; ``y_c`` is left intact.
+
+        ``out`` and ``scratch`` are float arrays and ``mask`` a bool array of ``y_c``'s shape.
+        """
+        np.multiply(y_c, self.gain, out=out)
+        self.f(out, out=out)
+        if self.has_dead_zone:
+            np.abs(y_c, out=scratch)
+            np.less(scratch, self.delta, out=mask)
+            np.copyto(out, 0.0, where=mask)
+        return out

@@ -1,0 +1,38 @@
+"""Exceptions raised by swarmsim.
+
+Every exception subclasses a builtin (ValueError) so callers can catch either the
+specific swarmsim error or the builtin one.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["DesignError", "FactoryError", "ScenarioError", "SwarmsimError"]
+
+
+class SwarmsimError(Exception):
+    """Base class of all swarmsim errors."""
+
+
+class FactoryError(SwarmsimError, ValueError):
+    """An invalid factory: a self-loop, a PP on no route, a gain outside (0, 1), ..."""
+
+
+class DesignError(SwarmsimError, ValueError):
+    """A controller design that cannot be built (e.g. delay of a PP below 1 for Procedure 2)."""
+
+
+class ScenarioError(SwarmsimError, ValueError):
+    """A scenario file with a bad key or value.
+
+    The message always names the file, the key (dotted path, e.g. ``control.gain``),
+    the offending value and what is allowed.
+    """
+
+    def __init__(self, source: str, key: str, value: Any, allowed: str) -> None:
+        self.source = source
+        self.key = key
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"{source}: {key} = {value!r}: {allowed}")

@@ -1,0 +1,119 @@
+"""A scenario: everything one run needs, validated (see :mod:`swarmsim.scenario.loader`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarmsim.control.spec import ControlSpec
+from swarmsim.factory.factory import Factory
+
+__all__ = ["BUFFERS", "DELAY_KINDS", "Disturbance", "Flow", "Scenario", "TransportSpec"]
+
+BUFFERS = ("input", "output")
+#: ``fixed``: one delay per route; ``route``: an integer range drawn once per route from
+#: the scenario seed; ``trip``: an integer range drawn anew for every dispatch.
+DELAY_KINDS = ("fixed", "route", "trip")
+
+
+@dataclass(frozen=True)
+class TransportSpec:
+    """The ``[transport]`` table.
+
+    ``delays`` is ``(M,)`` int steps for ``fixed`` and ``route`` (after the draw);
+    ``low``/``high`` is the inclusive integer range for ``route`` and ``trip``.
+    """
+
+    kind: str
+    delays: np.ndarray
+    low: int = 0
+    high: int = 0
+
+    @property
+    def max_delay(self) -> int:
+        """Largest delay any dispatch can have, steps."""
+        return int(max(self.delays.max(initial=0), self.high))
+
+
+@dataclass(frozen=True)
+class Flow:
+    """An exogenous flow applied in every step's update (units of material per step)."""
+
+    pp: int  # 0-based
+    buffer: str  # "input" | "output"
+    rate: float
+
+    @property
+    def row(self) -> int:
+        return 2 * self.pp + (0 if self.buffer == "input" else 1)
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A one-off change of a buffer, applied to the state ``x(step)`` (units of material)."""
+
+    step: int
+    pp: int  # 0-based
+    buffer: str
+    amount: float
+
+    @property
+    def row(self) -> int:
+        return 2 * self.pp + (0 if self.buffer == "input" else 1)
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated scenario.
+
+    Attributes
+    ----------
+    name, description:
+        As in the file.
+    steps:
+        Number of control steps T; levels are reported at steps ``0 .. T``.
+    seed:
+        Default seed of a run (root of the run's ``SeedSequence``).
+    factory:
+        The factory (PPs, routes, gains, initial levels, layout).
+    control:
+        The control spec (law, normalizer, gain, delta, nominal delay).
+    transport:
+        The transport delays as used (route draws already resolved).
+    flows, disturbances:
+        Exogenous flows and one-off disturbances.
+    vehicles:
+        The raw ``[vehicles]`` table (validated by the vehicle level).
+    source:
+        Where the scenario came from (file path or ``<builtin:...>``), used in messages.
+    """
+
+    name: str
+    steps: int
+    seed: int
+    factory: Factory
+    control: ControlSpec
+    transport: TransportSpec
+    flows: tuple[Flow, ...] = ()
+    disturbances: tuple[Disturbance, ...] = ()
+    description: str = ""
+    vehicles: dict[str, Any] = field(default_factory=dict)
+    source: str = "<memory>"
+    path: Path | None = None
+
+    def flow_vector(self) -> np.ndarray:
+        """``(2N,)`` exogenous inflow per step (negative takes material out)."""
+        v = np.zeros(self.factory.n_buffers)
+        for fl in self.flows:
+            v[fl.row] += fl.rate
+        return v
+
+    def disturbance_table(self) -> dict[int, np.ndarray]:
+        """``{step: (2N,) amounts}`` of the disturbances."""
+        out: dict[int, np.ndarray] = {}
+        for d in self.disturbances:
+            out.setdefault(d.step, np.zeros(self.factory.n_buffers))[d.row] += d.amount
+        return out

@@ -1,0 +1,152 @@
+"""Design procedures: from a factory and a control spec to route controllers with their
+stability certificate (Procedure 1, Procedure 2, or the paper's consensus algorithm)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmsim.control.controller import LAWS, RouteControllers
+from swarmsim.control.spec import ControlSpec
+from swarmsim.errors import DesignError
+from swarmsim.factory.factory import Factory
+from swarmsim.theory.compensator import DelayCompensator
+from swarmsim.theory.local import gamma_m_no_delay, local_certificate
+from swarmsim.theory.network import NetworkCondition, network_condition
+
+__all__ = ["Design", "design", "inbound_delays"]
+
+
+def inbound_delays(factory: Factory, route_delays: np.ndarray) -> list[int | None]:
+    """Per PP, the common delay of its inbound routes, or None when they differ."""
+    out: list[int | None] = []
+    for i in range(factory.n_pp):
+        ds = set(route_delays[factory.route_dest == i].tolist())
+        out.append(int(ds.pop()) if len(ds) == 1 else None)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A resolved controller design and its certificate.
+
+    Attributes
+    ----------
+    law:
+        The control law.
+    gamma_m:
+        ``(N,)`` local dissipativity index of each PP: ``1 / (2 (1 - h))`` without a
+        compensator, (44) with one.
+    nominal_delay:
+        ``(N,)`` compensator delay per PP in steps (0 = no compensator).
+    compensators:
+        Per PP, the :class:`DelayCompensator` or None.
+    controllers:
+        The route controllers (gains, dead zones ``delta``, normalizer).
+    network:
+        The network condition (47) at the design's ``delta``.
+    """
+
+    law: str
+    factory: Factory
+    gamma_m: np.ndarray
+    nominal_delay: np.ndarray
+    compensators: tuple[DelayCompensator | None, ...]
+    controllers: RouteControllers
+    network: NetworkCondition
+
+    @property
+    def delta(self) -> np.ndarray:
+        """``(M,)`` dead zones, units of material."""
+        return self.controllers.delta
+
+    @property
+    def delta_min(self) -> float:
+        return self.network.delta_min
+
+    @property
+    def margin(self) -> float:
+        return self.network.margin
+
+    @property
+    def osp(self) -> bool:
+        """True when every route cascade is output strictly passive (delta > 0)."""
+        return bool((self.delta > 0).all())
+
+    @property
+    def verdict(self) -> str:
+        """``stable`` when (47) holds with OSP routes; ``passive only`` for consensus; else ``violated``."""
+        if not self.osp:
+            return "passive only"
+        return "stable" if self.network.holds else "violated"
+
+    def certificates(self) -> list[dict]:
+        """Per-PP local certificates (Procedure 1 KYP or Proposition 8)."""
+        certs = []
+        for i, comp in enumerate(self.compensators):
+            c = comp.certificate().to_dict() if comp is not None else local_certificate(self.factory.h[i]).__dict__
+            certs.append({"pp": self.factory.pp_ids[i], **c})
+        return certs
+
+    def to_dict(self) -> dict:
+        """JSON-ready design block (PP ids and routes as users see them)."""
+        f = self.factory
+        return {
+            "law": self.law,
+            "normalizer": self.controllers.normalizer,
+            "gain": self.controllers.gain.tolist(),
+            "gamma_m": self.gamma_m.tolist(),
+            "nominal_delay": self.nominal_delay.tolist(),
+            "delta": self.delta.tolist(),
+            "delta_min": self.delta_min,
+            "cyclic_formula": self.network.cyclic_formula,
+            "margin": self.margin,
+            "verdict": self.verdict,
+            "routes": f.route_labels(),
+            "delays": f.route_delays.tolist(),
+        }
+
+
+def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None = None) -> Design:
+    """Run the design procedure named by ``spec.law`` on ``factory``.
+
+    ``route_delays`` (steps, per route) are the delays the plant really has, used to pick
+    the compensator's nominal delay when ``spec.nominal_delay`` is None; they default to
+    the factory's ``route_delays``.
+    """
+    if spec.law not in LAWS:
+        raise DesignError(f"law = {spec.law!r}: allowed are {', '.join(LAWS)}")
+    n, m = factory.n_pp, factory.n_routes
+    delays = factory.route_delays if route_delays is None else np.asarray(route_delays)
+    d_n = np.zeros(n, dtype=np.int64)
+    if spec.law == "procedure2":
+        if spec.nominal_delay is None:
+            inbound = inbound_delays(factory, delays)
+            if any(d is None for d in inbound):
+                i = inbound.index(None)
+                raise DesignError(
+                    f"PP {factory.pp_label(i)}: inbound routes have different delays; give "
+                    "control.nominal_delay explicitly"
+                )
+            d_n[:] = inbound
+        else:
+            d_n[:] = np.broadcast_to(np.asarray(spec.nominal_delay, dtype=np.int64), (n,))
+        if (d_n < 0).any():
+            raise DesignError(f"nominal_delay must be >= 0 steps, got {d_n.tolist()}")
+    comps = tuple(DelayCompensator(float(factory.h[i]), int(d_n[i])) if d_n[i] >= 1 else None for i in range(n))
+    gamma = np.array(
+        [c.gamma_m if c is not None else gamma_m_no_delay(factory.h[i]) for i, c in enumerate(comps)]
+    )
+    base = network_condition(factory.B, gamma)
+    if spec.law == "consensus":
+        delta = np.zeros(m)
+    elif isinstance(spec.delta, str):
+        if spec.delta != "min":
+            raise DesignError(f"delta = {spec.delta!r}: allowed are 'min' or a number >= 0")
+        delta = np.full(m, base.delta_min)
+    else:
+        delta = np.broadcast_to(np.asarray(spec.delta, dtype=float), (m,)).copy()
+    controllers = RouteControllers(spec.normalizer, spec.gain_per_route(m), delta, spec.theta_max)
+    net = network_condition(factory.B, gamma, delta) if spec.law != "consensus" or m else base
+    return Design(spec.law, factory, gamma, d_n, comps, controllers, net)

@@ -1,0 +1,85 @@
+"""The network condition of Proposition 5 / eq. (47) as a matrix inequality.
+
+With local indices ``gamma^i`` and route OSP indices ``delta_e``, the interconnection is
+stable in the sense of Prop. 5 when ``diag(delta) - B^T Gamma B >= 0`` with
+``Gamma = diag(gamma^i I_2)``. On a cycle ``B^T Gamma B`` is diagonal and the condition
+reduces to ``delta_e >= gamma^s + gamma^d`` (``2 gamma_m`` with equal gains); on graphs
+whose routes share buffers it does not, and must be solved as a matrix inequality.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = ["NetworkCondition", "network_condition", "network_matrix"]
+
+#: Above this many routes the extreme eigenvalues are found with ARPACK (eigsh).
+DENSE_LIMIT = 1500
+#: A margin above -MARGIN_TOL counts as holding (rounding of the eigen-solver).
+MARGIN_TOL = 1e-9
+
+
+def network_matrix(B: sp.spmatrix, gamma: np.ndarray) -> sp.csr_matrix:
+    """``B^T diag(gamma^i I_2) B`` (``M x M``, sparse) for per-PP ``gamma`` (length N)."""
+    g2 = np.repeat(np.asarray(gamma, dtype=float), 2)
+    return (B.T @ sp.diags(g2) @ B).tocsr()
+
+
+def _extreme_eig(mat: sp.spmatrix, which: str) -> float:
+    m = mat.shape[0]
+    if m <= DENSE_LIMIT:
+        ev = np.linalg.eigvalsh(mat.toarray())
+        return float(ev[-1] if which == "LA" else ev[0])
+    return float(spla.eigsh(mat.astype(float), k=1, which=which, return_eigenvectors=False, tol=1e-10)[0])
+
+
+@dataclass(frozen=True)
+class NetworkCondition:
+    """Result of the network condition for one design.
+
+    Attributes
+    ----------
+    delta_min:
+        Smallest uniform route index ``delta`` admitted: ``lambda_max(B^T Gamma B)``.
+    cyclic_formula:
+        What the cyclic formula ``2 max(gamma)`` would give (equal to ``delta_min`` only
+        when no two routes share a buffer).
+    margin:
+        ``lambda_min(diag(delta) - B^T Gamma B)`` at the design's ``delta`` (>= 0 holds).
+    delta:
+        The per-route ``delta`` checked.
+    """
+
+    delta_min: float
+    cyclic_formula: float
+    margin: float
+    delta: np.ndarray
+
+    @property
+    def holds(self) -> bool:
+        return self.margin >= -MARGIN_TOL
+
+    def to_dict(self) -> dict:
+        return {
+            "delta_min": self.delta_min,
+            "cyclic_formula": self.cyclic_formula,
+            "margin": self.margin,
+            "holds": self.holds,
+        }
+
+
+def network_condition(B: sp.spmatrix, gamma: np.ndarray, delta: np.ndarray | float | None = None) -> NetworkCondition:
+    """Evaluate (47) for incidence ``B``, per-PP ``gamma`` and per-route ``delta``.
+
+    With ``delta=None`` the margin is evaluated at ``delta_min`` (and is 0 to rounding).
+    """
+    mat = network_matrix(B, gamma)
+    m = mat.shape[0]
+    dmin = _extreme_eig(mat, "LA")
+    d = np.full(m, dmin) if delta is None else np.broadcast_to(np.asarray(delta, dtype=float), (m,)).copy()
+    margin = _extreme_eig(sp.diags(d) - mat, "SA")
+    return NetworkCondition(dmin, float(2 * np.max(gamma)), margin, d)
