@@ -1,0 +1,72 @@
+"""Atomic output: nothing half-written is ever left in a results directory.
+
+Each writer writes to a temporary file in the target's directory and then renames it over
+the target with ``os.replace`` (atomic on POSIX). If writing fails the temporary file is
+removed and any earlier file of that name is untouched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+__all__ = ["atomic_path", "write_bytes", "write_json", "write_parquet", "write_text"]
+
+
+@contextlib.contextmanager
+def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside ``target``; on success it replaces ``target``."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix + ".tmp", dir=target.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, target)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+def _write(target: str | os.PathLike, writer: Callable[[Path], None], suffix: str | None = None) -> Path:
+    with atomic_path(target, suffix) as tmp:
+        writer(tmp)
+    return Path(target)
+
+
+def write_parquet(frame: pd.DataFrame, target: str | os.PathLike) -> Path:
+    """Write ``frame`` to ``target`` as parquet (pyarrow), atomically."""
+    return _write(target, lambda p: frame.to_parquet(p, index=False, engine="pyarrow"))
+
+
+def write_json(obj: Any, target: str | os.PathLike) -> Path:
+    """Write ``obj`` as indented JSON, atomically."""
+    return _write(target, lambda p: p.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n"))
+
+
+def write_text(text: str, target: str | os.PathLike) -> Path:
+    return _write(target, lambda p: p.write_text(text))
+
+
+def write_bytes(data: bytes, target: str | os.PathLike) -> Path:
+    return _write(target, lambda p: p.write_bytes(data))
+
+
+def _json_default(obj: Any) -> Any:
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
