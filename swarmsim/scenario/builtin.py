@@ -1,0 +1,74 @@
+"""Built-in scenarios: the TOML files shipped with swarmsim, addressed by name.
+
+The repository folder ``scenarios/`` is installed as the package ``swarmsim._scenarios``.
+A built-in scenario is named by its path below that folder without the ``.toml`` suffix,
+e.g. ``paper/case-2-3`` or ``examples/star-fork-join``. In an editable install where the
+package is not mapped, the repository's ``scenarios/`` folder next to ``swarmsim/`` is used.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+
+from swarmsim.errors import ScenarioError
+
+__all__ = ["builtin_names", "builtin_root", "resolve_scenario"]
+
+_PACKAGE = "swarmsim._scenarios"
+_SUFFIX = ".toml"
+
+
+def _repo_folder() -> Path:
+    # swarmsim/scenario/builtin.py -> repository root -> scenarios/
+    return Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def builtin_root() -> Path | None:
+    """The folder that holds the built-in scenario files, or None when there is none."""
+    try:
+        root = importlib.resources.files(_PACKAGE)
+    except ModuleNotFoundError:
+        root = None
+    if root is not None:
+        # A regular package gives a pathlib.Path; a namespace package a MultiplexedPath,
+        # whose first entry is a real folder. Zip imports are not supported (none is shipped).
+        for candidate in (root, *getattr(root, "_paths", ())):
+            if isinstance(candidate, Path) and candidate.is_dir():
+                return candidate
+    repo = _repo_folder()
+    return repo if repo.is_dir() else None
+
+
+def builtin_names() -> list[str]:
+    """Sorted names of the built-in scenarios, e.g. ``["examples/custom-graph", ...]``."""
+    root = builtin_root()
+    if root is None:
+        return []
+    return sorted(p.relative_to(root).with_suffix("").as_posix() for p in root.rglob(f"*{_SUFFIX}"))
+
+
+def resolve_scenario(name_or_path: str | Path) -> Path:
+    """The scenario file meant by ``name_or_path``.
+
+    An existing file wins; otherwise the argument is looked up as a built-in name (with
+    or without the ``.toml`` suffix). Raises :class:`ScenarioError` naming what is allowed
+    when it is neither.
+    """
+    path = Path(name_or_path).expanduser()
+    if path.is_file():
+        return path
+    name = str(name_or_path).replace("\\", "/").strip("/")
+    if name.endswith(_SUFFIX):
+        name = name[: -len(_SUFFIX)]
+    root = builtin_root()
+    if root is not None and name in builtin_names():
+        return root / f"{name}{_SUFFIX}"
+    names = builtin_names()
+    raise ScenarioError(
+        str(name_or_path),
+        "scenario",
+        str(name_or_path),
+        "no such file, and not a built-in scenario; built-in names are: "
+        + (", ".join(names) if names else "(none installed)"),
+    )

@@ -1,0 +1,572 @@
+"""Read a scenario from a TOML file (stdlib ``tomllib``) into a validated :class:`Scenario`.
+
+The schema is the public contract of issue 2, item 6; see ``scenarios/paper/case-2-3.toml``
+for a commented example. In short::
+
+    name, description, steps, seed           top level
+    [factory]    topology, size, routes, positions, production_gain, input_levels, output_levels
+    [control]    law, normalizer, gain, delta, nominal_delay, theta_max
+    [transport]  delay = 5 | [5, 6, ...] | {min = 8, max = 12, per = "route" | "trip"}
+    [[flows]]    pp, buffer, rate
+    [[disturbances]]  step, pp, buffer, amount
+    [vehicles]   any table; kept raw for the vehicle-level simulator, which validates it
+
+Rules:
+
+* Unknown keys are rejected at every level. Every error is a
+  :class:`~swarmsim.errors.ScenarioError` naming the file, the dotted key (``control.gain``,
+  ``flows[2].buffer``), the value and what is allowed.
+* Indices in keys are 1-based, like PP ids and route numbers: ``flows[1]`` is the first flow,
+  ``factory.routes[3]`` the third route.
+* Booleans are not numbers. Delays and steps are integers (``5``, not ``5.0``).
+* Lists "per PP" have one entry per PP in id order 1..N; lists "per route" one entry per
+  route in the factory's route order (the order of ``factory.routes`` for
+  ``topology = "graph"``; for named topologies the order ``swarmsim design`` lists).
+* Delays drawn ``per = "route"`` come from ``swarmsim.rng.scenario_stream(seed,
+  "route-delays")`` with the file's ``seed`` key, once per scenario: every replicate of every
+  run of the same file sees the same factory, even when a run overrides the seed of its
+  replicates. The same holds for the graph of ``topology = "random"``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import re
+import tomllib
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, NoReturn
+
+import networkx as nx
+import numpy as np
+
+from swarmsim.control.controller import LAWS
+from swarmsim.control.normalizers import NORMALIZERS
+from swarmsim.control.spec import ControlSpec
+from swarmsim.errors import FactoryError, ScenarioError
+from swarmsim.factory import Factory, cycle, grid, line, random_factory, star
+from swarmsim.rng import scenario_stream
+from swarmsim.scenario.builtin import resolve_scenario
+from swarmsim.scenario.model import BUFFERS, Disturbance, Flow, Scenario, TransportSpec
+
+__all__ = ["DEFAULT_SEED", "TOPOLOGY_NAMES", "load_scenario", "parse_scenario"]
+
+#: Seed used when a file has no ``seed`` key.
+DEFAULT_SEED = 0
+#: Values of ``factory.topology``: the named topologies and ``graph`` (explicit routes).
+TOPOLOGY_NAMES = ("cycle", "line", "star", "grid", "random", "graph")
+#: Purpose string of the scenario-level stream for per-route delay draws.
+ROUTE_DELAY_STREAM = "route-delays"
+
+_NAMED_BUILDERS: dict[str, Callable[..., nx.DiGraph]] = {
+    "cycle": cycle,
+    "line": line,
+    "star": star,
+    "grid": grid,
+}
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+_DELAY_PER = ("route", "trip")
+
+_TOP_KEYS = (
+    "name",
+    "description",
+    "steps",
+    "seed",
+    "factory",
+    "control",
+    "transport",
+    "flows",
+    "disturbances",
+    "vehicles",
+)
+_FACTORY_KEYS = (
+    "topology",
+    "size",
+    "routes",
+    "positions",
+    "production_gain",
+    "input_levels",
+    "output_levels",
+)
+_CONTROL_KEYS = ("law", "normalizer", "gain", "delta", "nominal_delay", "theta_max")
+_TRANSPORT_KEYS = ("delay",)
+_DELAY_RANGE_KEYS = ("min", "max", "per")
+_FLOW_KEYS = ("pp", "buffer", "rate")
+_DISTURBANCE_KEYS = ("step", "pp", "buffer", "amount")
+
+
+class _Missing:
+    """Stands for the value of a required key that is absent (shown as ``<missing>``)."""
+
+    def __repr__(self) -> str:
+        return "<missing>"
+
+
+MISSING: Any = _Missing()
+
+
+# ---------------------------------------------------------------------- public API
+def load_scenario(path: str | Path) -> Scenario:
+    """Load and validate the scenario file ``path`` (a file path or a built-in name such as
+    ``paper/case-2-3``, see :func:`swarmsim.scenario.builtin.resolve_scenario`).
+
+    Per-route delay draws and random topologies use the file's ``seed`` key (not a seed a
+    run may override), so the same file always gives the same factory.
+    """
+    file = resolve_scenario(path)
+    source = str(file)
+    try:
+        text = file.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(source, "<file>", source, f"a readable file ({exc.strerror})") from exc
+    try:
+        table = tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(source, "<file>", source, "UTF-8 encoded TOML") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "<syntax>", str(exc), "valid TOML 1.0") from exc
+    return parse_scenario(table, source, path=file)
+
+
+def parse_scenario(table: Mapping[str, Any], source: str, path: Path | None = None) -> Scenario:
+    """Validate a parsed TOML table (as :func:`tomllib.loads` returns it) into a Scenario.
+
+    ``source`` names the table's origin in error messages (a file path or e.g.
+    ``<memory>``); ``path`` is stored in :attr:`Scenario.path`.
+    """
+    ctx = _Context(source)
+    ctx.check_keys("", table, _TOP_KEYS, required=("name", "steps", "factory", "control"))
+    name = ctx.string("name", table["name"])
+    if not _NAME_RE.fullmatch(name):
+        ctx.fail("name", name, "letters, digits, '.', '_' and '-' (it names output files)")
+    description = ctx.string("description", table.get("description", ""))
+    steps = ctx.integer("steps", table["steps"], minimum=1)
+    seed = ctx.integer("seed", table.get("seed", DEFAULT_SEED), minimum=0)
+
+    factory = _parse_factory(ctx, ctx.table("factory", table["factory"]), seed, name)
+    transport = _parse_transport(
+        ctx, ctx.table("transport", table.get("transport", {})), factory, seed
+    )
+    control = _parse_control(ctx, ctx.table("control", table["control"]), factory, transport)
+    factory = dataclasses.replace(factory, route_delays=transport.delays.copy())
+
+    flows = tuple(
+        _parse_flow(ctx, f"flows[{k}]", item, factory)
+        for k, item in enumerate(ctx.array_of_tables("flows", table.get("flows", [])), start=1)
+    )
+    disturbances = tuple(
+        _parse_disturbance(ctx, f"disturbances[{k}]", item, factory, steps)
+        for k, item in enumerate(
+            ctx.array_of_tables("disturbances", table.get("disturbances", [])), start=1
+        )
+    )
+    vehicles = copy.deepcopy(ctx.table("vehicles", table.get("vehicles", {})))
+    return Scenario(
+        name=name,
+        steps=steps,
+        seed=seed,
+        factory=factory,
+        control=control,
+        transport=transport,
+        flows=flows,
+        disturbances=disturbances,
+        description=description,
+        vehicles=vehicles,
+        source=source,
+        path=None if path is None else Path(path),
+    )
+
+
+# ---------------------------------------------------------------------- validation helpers
+class _Context:
+    """Typed accessors that raise :class:`ScenarioError` naming ``source`` and the key."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, key: str, value: Any, allowed: str) -> NoReturn:
+        raise ScenarioError(self.source, key, value, allowed)
+
+    def check_keys(
+        self,
+        prefix: str,
+        table: Mapping[str, Any],
+        allowed: tuple[str, ...],
+        required: tuple[str, ...] = (),
+    ) -> None:
+        where = f"[{prefix}]" if prefix else "the top level"
+        for key, value in table.items():
+            if key not in allowed:
+                self.fail(
+                    _join(prefix, key),
+                    value,
+                    f"unknown key; allowed in {where} are {', '.join(allowed)}",
+                )
+        for key in required:
+            if key not in table:
+                self.fail(_join(prefix, key), MISSING, f"required key in {where}")
+
+    def table(self, key: str, value: Any) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            self.fail(key, value, f"a table [{key}]")
+        return value
+
+    def array_of_tables(self, key: str, value: Any) -> list[dict[str, Any]]:
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            self.fail(key, value, f"an array of tables [[{key}]]")
+        return value
+
+    def string(self, key: str, value: Any) -> str:
+        if not isinstance(value, str):
+            self.fail(key, value, "a string")
+        return value
+
+    def choice(self, key: str, value: Any, choices: tuple[str, ...]) -> str:
+        if not isinstance(value, str) or value not in choices:
+            self.fail(key, value, "one of " + ", ".join(repr(c) for c in choices))
+        return value
+
+    def integer(
+        self, key: str, value: Any, minimum: int | None = None, maximum: int | None = None
+    ) -> int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        if ok and minimum is not None and value < minimum:
+            ok = False
+        if ok and maximum is not None and value > maximum:
+            ok = False
+        if not ok:
+            self.fail(key, value, "an integer" + _range_text(minimum, maximum))
+        return int(value)
+
+    def number(
+        self,
+        key: str,
+        value: Any,
+        *,
+        low: float | None = None,
+        high: float | None = None,
+        open_low: bool = False,
+        open_high: bool = False,
+        what: str = "",
+    ) -> float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        if ok and low is not None and (value < low or (open_low and value == low)):
+            ok = False
+        if ok and high is not None and (value > high or (open_high and value == high)):
+            ok = False
+        if not ok:
+            self.fail(
+                key,
+                value,
+                "a finite number" + _interval_text(low, high, open_low, open_high) + what,
+            )
+        return float(value)
+
+    def per_item(
+        self, key: str, value: Any, count: int, noun: str, check: Callable[[str, Any], Any]
+    ) -> Any:
+        """A scalar checked by ``check``, or a list of ``count`` entries (one per ``noun``)
+        each checked by ``check``; returns the scalar or a tuple."""
+        if isinstance(value, list):
+            if len(value) != count:
+                self.fail(
+                    key, value, f"a list of {count} values, one per {noun} (got {len(value)})"
+                )
+            return tuple(check(f"{key}[{k}]", v) for k, v in enumerate(value, start=1))
+        return check(key, value)
+
+
+def _join(prefix: str, key: str) -> str:
+    return f"{prefix}.{key}" if prefix else key
+
+
+def _range_text(minimum: int | None, maximum: int | None) -> str:
+    if minimum is not None and maximum is not None:
+        return f" in {minimum}..{maximum}"
+    if minimum is not None:
+        return f" >= {minimum}"
+    if maximum is not None:
+        return f" <= {maximum}"
+    return ""
+
+
+def _interval_text(low: float | None, high: float | None, open_low: bool, open_high: bool) -> str:
+    if low is not None and high is not None:
+        return f" in {'(' if open_low else '['}{low:g}, {high:g}{')' if open_high else ']'}"
+    if low is not None:
+        return f" {'>' if open_low else '>='} {low:g}"
+    if high is not None:
+        return f" {'<' if open_high else '<='} {high:g}"
+    return ""
+
+
+# ---------------------------------------------------------------------- [factory]
+def _parse_factory(ctx: _Context, table: dict[str, Any], seed: int, scenario_name: str) -> Factory:
+    ctx.check_keys("factory", table, _FACTORY_KEYS, required=("topology", "production_gain"))
+    topology = ctx.choice("factory.topology", table["topology"], TOPOLOGY_NAMES)
+    if topology == "graph":
+        graph = _explicit_graph(ctx, table, scenario_name)
+    else:
+        for key in ("routes", "positions"):
+            if key in table:
+                ctx.fail(f"factory.{key}", table[key], 'only allowed with topology = "graph"')
+        if "size" not in table:
+            ctx.fail("factory.size", MISSING, f'required for topology = "{topology}"')
+        size = ctx.integer("factory.size", table["size"], minimum=1)
+        try:
+            if topology == "random":
+                # Seeded from the file's seed so that the scenario always has the same graph.
+                graph = random_factory(size, seed=seed)
+            else:
+                graph = _NAMED_BUILDERS[topology](size)
+        except FactoryError as exc:
+            raise ScenarioError(ctx.source, "factory.size", size, str(exc)) from exc
+    n = graph.number_of_nodes()
+
+    def gain(key: str, v: Any) -> float:
+        return ctx.number(
+            key, v, low=0.0, high=1.0, open_low=True, open_high=True, what=" (production gain h)"
+        )
+
+    def level(key: str, v: Any) -> float:
+        return ctx.number(key, v, what=" (units of material)")
+
+    h = ctx.per_item("factory.production_gain", table["production_gain"], n, "PP", gain)
+    levels = {
+        key: ctx.per_item(f"factory.{key}", table.get(key, 0.0), n, "PP", level)
+        for key in ("input_levels", "output_levels")
+    }
+    try:
+        return Factory.from_graph(
+            graph,
+            h=h,
+            input_levels=levels["input_levels"],
+            output_levels=levels["output_levels"],
+            name=scenario_name if topology == "graph" else None,
+        )
+    except FactoryError as exc:
+        raise ScenarioError(ctx.source, "factory", topology, str(exc)) from exc
+
+
+def _explicit_graph(ctx: _Context, table: dict[str, Any], scenario_name: str) -> nx.DiGraph:
+    """The graph of ``topology = "graph"``: PPs ``1..N`` and the listed routes, in order."""
+    if "routes" not in table:
+        ctx.fail(
+            "factory.routes",
+            MISSING,
+            'required for topology = "graph": a list of [source, destination] PP ids',
+        )
+    routes = table["routes"]
+    if not isinstance(routes, list) or not routes:
+        ctx.fail("factory.routes", routes, "a non-empty list of [source, destination] PP ids")
+    for k, r in enumerate(routes, start=1):
+        if not (
+            isinstance(r, list)
+            and len(r) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in r)
+        ):
+            ctx.fail(f"factory.routes[{k}]", r, "a pair [source, destination] of integer PP ids")
+    if "size" in table:
+        n = ctx.integer("factory.size", table["size"], minimum=2)
+    else:
+        n = max(max(r) for r in routes)
+    seen: dict[tuple[int, int], int] = {}
+    for k, (s, d) in enumerate(routes, start=1):
+        key = f"factory.routes[{k}]"
+        if not (1 <= s <= n and 1 <= d <= n):
+            ctx.fail(
+                key, [s, d], f"PP ids in 1..{n}" + ("" if "size" in table else " (N = largest id)")
+            )
+        if s == d:
+            ctx.fail(key, [s, d], "a route joins two different PPs (this is a self-loop)")
+        if (s, d) in seen:
+            ctx.fail(key, [s, d], f"each route once; it is already factory.routes[{seen[(s, d)]}]")
+        seen[(s, d)] = k
+    on_route = {v for r in routes for v in r}
+    if n < 2 or len(on_route) < n:
+        lonely = [i for i in range(1, n + 1) if i not in on_route]
+        ctx.fail(
+            "factory.routes",
+            routes,
+            f"every PP 1..{n} on at least one route; PP {lonely[0] if lonely else 1} is on none",
+        )
+    graph = nx.DiGraph(name=scenario_name)
+    positions = None
+    if "positions" in table:
+        positions = ctx.per_item(
+            "factory.positions", table["positions"], n, "PP", lambda k, v: _point(ctx, k, v)
+        )
+    for i in range(1, n + 1):
+        if positions is None:
+            graph.add_node(i)
+        else:
+            graph.add_node(i, pos=positions[i - 1])
+    graph.add_edges_from((s, d) for s, d in routes)
+    return graph
+
+
+def _point(ctx: _Context, key: str, value: Any) -> tuple[float, float]:
+    if not (isinstance(value, list) and len(value) == 2):
+        ctx.fail(key, value, "a pair [x, y] of finite numbers (metres)")
+    return (
+        ctx.number(f"{key}[1]", value[0], what=" (metres)"),
+        ctx.number(f"{key}[2]", value[1], what=" (metres)"),
+    )
+
+
+# ---------------------------------------------------------------------- [transport]
+def _delay_int(ctx: _Context, key: str, value: Any) -> int:
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+        return int(value)
+    ctx.fail(key, value, "an integer number of control steps >= 0 (0 = no delay)")
+
+
+def _parse_transport(
+    ctx: _Context, table: dict[str, Any], factory: Factory, seed: int
+) -> TransportSpec:
+    ctx.check_keys("transport", table, _TRANSPORT_KEYS)
+    m = factory.n_routes
+    delay = table.get("delay", 0)
+    key = "transport.delay"
+    if isinstance(delay, dict):
+        ctx.check_keys(key, delay, _DELAY_RANGE_KEYS, required=_DELAY_RANGE_KEYS)
+        low = _delay_int(ctx, f"{key}.min", delay["min"])
+        high = _delay_int(ctx, f"{key}.max", delay["max"])
+        if low > high:
+            ctx.fail(f"{key}.max", high, f"an integer >= transport.delay.min = {low}")
+        per = ctx.choice(f"{key}.per", delay["per"], _DELAY_PER)
+        if per == "route":
+            # Once per scenario, inclusive of both ends, shared by every replicate.
+            rng = scenario_stream(seed, ROUTE_DELAY_STREAM)
+            drawn = rng.integers(low, high, size=m, endpoint=True).astype(np.int64)
+            return TransportSpec(kind="route", delays=drawn, low=low, high=high)
+        # Drawn anew for each dispatch by the simulator; the nominal upper bound stands in.
+        return TransportSpec(
+            kind="trip", delays=np.full(m, high, dtype=np.int64), low=low, high=high
+        )
+    if isinstance(delay, list):
+        if len(delay) != m:
+            ctx.fail(
+                key, delay, f"a list of {m} delays, one per route in route order (got {len(delay)})"
+            )
+        values = [_delay_int(ctx, f"{key}[{k}]", v) for k, v in enumerate(delay, start=1)]
+        return TransportSpec(kind="fixed", delays=np.array(values, dtype=np.int64))
+    if isinstance(delay, int) and not isinstance(delay, bool):
+        value = _delay_int(ctx, key, delay)
+        return TransportSpec(kind="fixed", delays=np.full(m, value, dtype=np.int64))
+    ctx.fail(
+        key,
+        delay,
+        "an integer number of steps >= 0, a list of them (one per route), or a table "
+        '{min = ..., max = ..., per = "route" | "trip"}',
+    )
+
+
+# ---------------------------------------------------------------------- [control]
+def _parse_control(
+    ctx: _Context, table: dict[str, Any], factory: Factory, transport: TransportSpec
+) -> ControlSpec:
+    ctx.check_keys("control", table, _CONTROL_KEYS, required=("law", "gain"))
+    n, m = factory.n_pp, factory.n_routes
+    law = ctx.choice("control.law", table["law"], LAWS)
+    normalizer = ctx.choice("control.normalizer", table.get("normalizer", "arctan"), NORMALIZERS)
+
+    theta_max = None
+    if normalizer == "linear":
+        if "theta_max" not in table:
+            ctx.fail(
+                "control.theta_max", MISSING, 'required with normalizer = "linear": a number > 0'
+            )
+        theta_max = ctx.number("control.theta_max", table["theta_max"], low=0.0, open_low=True)
+    elif "theta_max" in table:
+        ctx.fail("control.theta_max", table["theta_max"], 'only allowed with normalizer = "linear"')
+
+    def positive(key: str, v: Any) -> float:
+        return ctx.number(key, v, low=0.0, open_low=True, what=" (1 / units of material)")
+
+    gain = ctx.per_item("control.gain", table["gain"], m, "route", positive)
+
+    def dead_zone(key: str, v: Any) -> float:
+        return ctx.number(key, v, low=0.0, what=' (units of material), or "min"')
+
+    delta: str | float | tuple[float, ...]
+    raw_delta = table.get("delta", "min")
+    if law == "consensus":
+        # The consensus algorithm has no dead zone; a non-zero delta would be silently dropped.
+        if "delta" in table and not (
+            isinstance(raw_delta, int | float)
+            and not isinstance(raw_delta, bool)
+            and raw_delta == 0
+        ):
+            ctx.fail(
+                "control.delta",
+                raw_delta,
+                'law = "consensus" has no dead zone: remove it, or set 0',
+            )
+        delta = 0.0
+    elif isinstance(raw_delta, str):
+        if raw_delta != "min":
+            ctx.fail(
+                "control.delta", raw_delta, '"min" (the smallest the law admits) or a number >= 0'
+            )
+        delta = "min"
+    else:
+        delta = ctx.per_item("control.delta", raw_delta, m, "route", dead_zone)
+
+    nominal: int | tuple[int, ...] | None = None
+    if "nominal_delay" in table:
+        if law != "procedure2":
+            ctx.fail(
+                "control.nominal_delay",
+                table["nominal_delay"],
+                f'only allowed with law = "procedure2" (law = "{law}" has no delay compensator)',
+            )
+
+        def steps(key: str, v: Any) -> int:
+            return _delay_int(ctx, key, v)
+
+        nominal = ctx.per_item("control.nominal_delay", table["nominal_delay"], n, "PP", steps)
+    elif law == "procedure2" and transport.kind == "trip":
+        ctx.fail(
+            "control.nominal_delay",
+            MISSING,
+            'required for law = "procedure2" when transport.delay is drawn per = "trip" '
+            "(the true delay varies; the paper uses its upper bound)",
+        )
+    return ControlSpec(
+        law=law,
+        normalizer=normalizer,
+        gain=gain,
+        delta=delta,
+        theta_max=theta_max,
+        nominal_delay=nominal,
+    )
+
+
+# ---------------------------------------------------------------------- [[flows]], [[disturbances]]
+def _pp_index(ctx: _Context, key: str, value: Any, factory: Factory) -> int:
+    """0-based index of the PP with user id ``value`` (ids are ``1..N``)."""
+    return ctx.integer(key, value, minimum=1, maximum=factory.n_pp) - 1
+
+
+def _parse_flow(ctx: _Context, key: str, table: dict[str, Any], factory: Factory) -> Flow:
+    ctx.check_keys(key, table, _FLOW_KEYS, required=_FLOW_KEYS)
+    return Flow(
+        pp=_pp_index(ctx, f"{key}.pp", table["pp"], factory),
+        buffer=ctx.choice(f"{key}.buffer", table["buffer"], BUFFERS),
+        rate=ctx.number(f"{key}.rate", table["rate"], what=" (units per step)"),
+    )
+
+
+def _parse_disturbance(
+    ctx: _Context, key: str, table: dict[str, Any], factory: Factory, steps: int
+) -> Disturbance:
+    ctx.check_keys(key, table, _DISTURBANCE_KEYS, required=_DISTURBANCE_KEYS)
+    return Disturbance(
+        step=ctx.integer(f"{key}.step", table["step"], minimum=0, maximum=steps),
+        pp=_pp_index(ctx, f"{key}.pp", table["pp"], factory),
+        buffer=ctx.choice(f"{key}.buffer", table["buffer"], BUFFERS),
+        amount=ctx.number(f"{key}.amount", table["amount"], what=" (units of material)"),
+    )
