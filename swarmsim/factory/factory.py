@@ -126,8 +126,17 @@ class Factory:
         object.__setattr__(self, "positions", pos)
         m = routes.shape[0]
         delays = np.zeros(m, dtype=np.int64) if self.route_delays is None else np.asarray(self.route_delays)
-        if delays.shape != (m,) or (delays < 0).any() or not np.all(delays == np.round(delays)):
+        if delays.shape != (m,):
             raise FactoryError(f"route delays must be {m} non-negative integers (steps), got {delays!r}")
+        # Non-finite delays must be rejected before the integer cast (inf == round(inf)).
+        bad = np.flatnonzero(~np.isfinite(delays) | (delays < 0) | (delays != np.round(delays)))
+        if bad.size:
+            e = int(bad[0])
+            s, d = routes[e].tolist()
+            raise FactoryError(
+                f"route {label(s)} -> {label(d)}: delay = {delays[e]!r} must be a non-negative "
+                "integer (steps)"
+            )
         object.__setattr__(self, "route_delays", delays.astype(np.int64))
 
     # ------------------------------------------------------------------ building
@@ -267,7 +276,13 @@ class Factory:
     @cached_property
     def A(self) -> sp.csr_matrix:
         """``(2N, 2N)`` block-diagonal ``A = diag(A^i)`` (sparse)."""
-        return sp.block_diag(list(self.A_blocks), format="csr")
+        # Assembled from COO triplets: sp.block_diag over N dense 2 x 2 blocks costs about
+        # 1 s per 100,000 PPs in Python overhead; this is O(N) in numpy.
+        base = 2 * np.arange(self.n_pp)
+        rows = np.stack([base, base, base + 1, base + 1], axis=1).ravel()
+        cols = np.stack([base, base + 1, base, base + 1], axis=1).ravel()
+        vals = self.A_blocks.reshape(-1)
+        return sp.csr_matrix((vals, (rows, cols)), shape=(self.n_buffers, self.n_buffers))
 
     @cached_property
     def B(self) -> sp.csr_matrix:

@@ -60,11 +60,13 @@ def star(n: int) -> nx.DiGraph:
     _check_size("star", n, 3)
     g = nx.DiGraph(name=f"star-{n}")
     middle = list(range(2, n))
+    # Nodes are added in id order 1..n: Factory.from_graph takes graph.nodes order as the
+    # PP order, so per-PP lists (h, levels) given for PPs 1..n must match it.
     g.add_node(1, pos=(0.0, 0.0))
-    g.add_node(n, pos=(2 * SPACING_M, 0.0))
     for k, v in enumerate(middle):
         y = SPACING_M * (k - (len(middle) - 1) / 2)
         g.add_node(v, pos=(SPACING_M, y))
+    g.add_node(n, pos=(2 * SPACING_M, 0.0))
     for v in middle:
         g.add_edge(1, v)
         g.add_edge(v, n)
