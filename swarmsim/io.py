@@ -25,7 +25,9 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
     """Yield a temporary path beside ``target``; on success it replaces ``target``."""
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix + ".tmp", dir=target.parent)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{target.name}.", suffix=suffix or target.suffix + ".tmp", dir=target.parent
+    )
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -36,7 +38,9 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
         raise
 
 
-def _write(target: str | os.PathLike, writer: Callable[[Path], None], suffix: str | None = None) -> Path:
+def _write(
+    target: str | os.PathLike, writer: Callable[[Path], None], suffix: str | None = None
+) -> Path:
     with atomic_path(target, suffix) as tmp:
         writer(tmp)
     return Path(target)
@@ -49,7 +53,9 @@ def write_parquet(frame: pd.DataFrame, target: str | os.PathLike) -> Path:
 
 def write_json(obj: Any, target: str | os.PathLike) -> Path:
     """Write ``obj`` as indented JSON, atomically."""
-    return _write(target, lambda p: p.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n"))
+    return _write(
+        target, lambda p: p.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
+    )
 
 
 def write_text(text: str, target: str | os.PathLike) -> Path:

@@ -31,11 +31,16 @@ def replicate_streams(
     of ``SeedSequence(seed)``, so adding a stream name at the end never changes the others.
     """
     kids = np.random.SeedSequence(int(seed)).spawn(first + replicates)[first:]
-    return [{n: np.random.default_rng(c) for n, c in zip(names, kid.spawn(len(names)), strict=True)} for kid in kids]
+    return [
+        {n: np.random.default_rng(c) for n, c in zip(names, kid.spawn(len(names)), strict=True)}
+        for kid in kids
+    ]
 
 
 def scenario_stream(seed: int, purpose: str) -> np.random.Generator:
     """A generator for scenario-level draws (e.g. per-route delays), shared by all
     replicates and independent of the replicate streams (distinct spawn key)."""
     key = int.from_bytes(purpose.encode()[:8].ljust(8, b"\0"), "little")
-    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(2**32 - 1, key % 2**32)))
+    return np.random.default_rng(
+        np.random.SeedSequence(int(seed), spawn_key=(2**32 - 1, key % 2**32))
+    )
