@@ -323,6 +323,7 @@ def _parse_factory(ctx: _Context, table: dict[str, Any], seed: int, scenario_nam
                 graph = _NAMED_BUILDERS[topology](size)
         except FactoryError as exc:
             raise ScenarioError(ctx.source, "factory.size", size, str(exc)) from exc
+    graph = _in_id_order(graph)
     n = graph.number_of_nodes()
 
     def gain(key: str, v: Any) -> float:
@@ -339,15 +340,33 @@ def _parse_factory(ctx: _Context, table: dict[str, Any], seed: int, scenario_nam
         for key in ("input_levels", "output_levels")
     }
     try:
-        return Factory.from_graph(
+        factory = Factory.from_graph(
             graph,
             h=h,
             input_levels=levels["input_levels"],
             output_levels=levels["output_levels"],
             name=scenario_name if topology == "graph" else None,
         )
+        if topology == "graph":
+            # networkx iterates edges grouped by source; the file's route order is the
+            # contract for per-route lists (delays, gains), so restore it.
+            file_order = np.asarray(table["routes"], dtype=np.int64) - 1
+            factory = dataclasses.replace(factory, routes=file_order)
+        return factory
     except FactoryError as exc:
         raise ScenarioError(ctx.source, "factory", topology, str(exc)) from exc
+
+
+def _in_id_order(graph: nx.DiGraph) -> nx.DiGraph:
+    """``graph`` with its nodes in id order ``1..N``: per-PP lists in a file are in id order,
+    and :meth:`Factory.from_graph` takes ``graph.nodes`` order as the PP order."""
+    ids = list(graph.nodes)
+    if ids == list(range(1, len(ids) + 1)):
+        return graph
+    ordered = nx.DiGraph(**graph.graph)
+    ordered.add_nodes_from(sorted(graph.nodes(data=True)))
+    ordered.add_edges_from(graph.edges(data=True))
+    return ordered
 
 
 def _explicit_graph(ctx: _Context, table: dict[str, Any], scenario_name: str) -> nx.DiGraph:
@@ -494,16 +513,18 @@ def _parse_control(
     delta: str | float | tuple[float, ...]
     raw_delta = table.get("delta", "min")
     if law == "consensus":
-        # The consensus algorithm has no dead zone; a non-zero delta would be silently dropped.
-        if "delta" in table and not (
+        # The consensus algorithm has no dead zone: "min" (= 0 for this law) or 0 are
+        # accepted, anything else would be silently dropped, so it is rejected.
+        no_dead_zone = raw_delta == "min" or (
             isinstance(raw_delta, int | float)
             and not isinstance(raw_delta, bool)
             and raw_delta == 0
-        ):
+        )
+        if not no_dead_zone:
             ctx.fail(
                 "control.delta",
                 raw_delta,
-                'law = "consensus" has no dead zone: remove it, or set 0',
+                'law = "consensus" has no dead zone: remove it, or set "min" or 0',
             )
         delta = 0.0
     elif isinstance(raw_delta, str):
@@ -548,7 +569,8 @@ def _parse_control(
 # ---------------------------------------------------------------------- [[flows]], [[disturbances]]
 def _pp_index(ctx: _Context, key: str, value: Any, factory: Factory) -> int:
     """0-based index of the PP with user id ``value`` (ids are ``1..N``)."""
-    return ctx.integer(key, value, minimum=1, maximum=factory.n_pp) - 1
+    pp = ctx.integer(key, value, minimum=1, maximum=factory.n_pp)
+    return factory.pp_ids.index(pp)
 
 
 def _parse_flow(ctx: _Context, key: str, table: dict[str, Any], factory: Factory) -> Flow:
