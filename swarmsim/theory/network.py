@@ -19,6 +19,8 @@ __all__ = ["NetworkCondition", "network_condition", "network_matrix"]
 
 #: Above this many routes the extreme eigenvalues are found with ARPACK (eigsh).
 DENSE_LIMIT = 1500
+#: Number of extreme eigenvalues ARPACK is asked for; the extreme one of them is used.
+SPARSE_K = 6
 #: A margin above -MARGIN_TOL counts as holding (rounding of the eigen-solver).
 MARGIN_TOL = 1e-9
 
@@ -34,7 +36,17 @@ def _extreme_eig(mat: sp.spmatrix, which: str) -> float:
     if m <= DENSE_LIMIT:
         ev = np.linalg.eigvalsh(mat.toarray())
         return float(ev[-1] if which == "LA" else ev[0])
-    return float(spla.eigsh(mat.astype(float), k=1, which=which, return_eigenvectors=False, tol=1e-10)[0])
+    # With k = 1, ARPACK can settle on the second-largest eigenvalue when the top two are
+    # close (seen: a random 40-PP factory, gap 0.03, margin reported 0.031 instead of 0).
+    # Asking for a block of the SPARSE_K extreme eigenvalues with a wide Krylov space makes
+    # that miss far less likely; a fixed start vector makes the result reproducible.
+    k = min(SPARSE_K, m - 1)
+    ncv = min(m, max(4 * k + 1, 40))
+    v0 = np.random.default_rng(0).uniform(0.5, 1.5, size=m)
+    ev = spla.eigsh(
+        mat.astype(float), k=k, which=which, ncv=ncv, v0=v0, return_eigenvectors=False, tol=1e-10
+    )
+    return float(ev.max() if which == "LA" else ev.min())
 
 
 @dataclass(frozen=True)
