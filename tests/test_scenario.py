@@ -739,11 +739,31 @@ def test_namespace_package_folder_is_found(tmp_path, monkeypatch):
     assert builtin_names() == ["demo/one"]
 
 
-def test_repository_folder_is_the_fallback(monkeypatch):
+def test_repository_folder_is_the_fallback(tmp_path, monkeypatch):
+    """Without the package (an editable install that does not map it), the folder next to
+    the source tree is used."""
+    _fake_tree(tmp_path)
+
     def files(package: str):
         raise ModuleNotFoundError(package)
 
     monkeypatch.setattr(builtin_mod.importlib.resources, "files", files)
-    repo = Path(__file__).resolve().parents[1] / "scenarios"
-    assert builtin_mod.builtin_root() == repo
-    assert set(PAPER_NAMES) <= set(builtin_names())
+    monkeypatch.setattr(builtin_mod, "_repo_folder", lambda: tmp_path)
+    assert builtin_mod.builtin_root() == tmp_path
+    assert builtin_names() == ["demo/one"]
+    monkeypatch.setattr(builtin_mod, "_repo_folder", lambda: tmp_path / "absent")
+    assert builtin_mod.builtin_root() is None
+    assert builtin_names() == []
+    with pytest.raises(ScenarioError, match="none installed"):
+        resolve_scenario("demo/one")
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.skipif(
+    Path(builtin_mod.__file__).resolve().parents[2] != REPO,
+    reason="swarmsim is not imported from this checkout",
+)
+def test_repository_folder_path_is_right():
+    assert builtin_mod._repo_folder() == REPO / "scenarios"

@@ -9,6 +9,7 @@ package is not mapped, the repository's ``scenarios/`` folder next to ``swarmsim
 from __future__ import annotations
 
 import importlib.resources
+import importlib.util
 from pathlib import Path
 
 from swarmsim.errors import ScenarioError
@@ -31,9 +32,15 @@ def builtin_root() -> Path | None:
     except ModuleNotFoundError:
         root = None
     if root is not None:
-        # A regular package gives a pathlib.Path; a namespace package a MultiplexedPath,
-        # whose first entry is a real folder. Zip imports are not supported (none is shipped).
-        for candidate in (root, *getattr(root, "_paths", ())):
+        # A regular package gives a pathlib.Path. The folder has no __init__.py, so it is
+        # usually a namespace package, for which Python 3.11 gives a MultiplexedPath; its
+        # ``_paths`` (private) and the spec's search locations (public) are real folders.
+        # Zip imports are not supported (none is shipped).
+        candidates: list[object] = [root, *getattr(root, "_paths", ())]
+        spec = importlib.util.find_spec(_PACKAGE)
+        if spec is not None and spec.submodule_search_locations:
+            candidates += [Path(p) for p in spec.submodule_search_locations]
+        for candidate in candidates:
             if isinstance(candidate, Path) and candidate.is_dir():
                 return candidate
     repo = _repo_folder()
