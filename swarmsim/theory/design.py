@@ -19,11 +19,15 @@ __all__ = ["Design", "design", "inbound_delays"]
 
 
 def inbound_delays(factory: Factory, route_delays: np.ndarray) -> list[int | None]:
-    """Per PP, the common delay of its inbound routes, or None when they differ."""
+    """Per PP, the common delay of its inbound routes, or None when they differ.
+
+    A PP with no inbound route (the head of a line or a star) receives nothing late, so
+    its delay is 0 (no compensator), not "different".
+    """
     out: list[int | None] = []
     for i in range(factory.n_pp):
         ds = set(route_delays[factory.route_dest == i].tolist())
-        out.append(int(ds.pop()) if len(ds) == 1 else None)
+        out.append(0 if not ds else int(ds.pop()) if len(ds) == 1 else None)
     return out
 
 
@@ -46,6 +50,9 @@ class Design:
         The route controllers (gains, dead zones ``delta``, normalizer).
     network:
         The network condition (47) at the design's ``delta``.
+    route_delays:
+        ``(M,)`` transport delays in steps the design was made for (reported as
+        ``delays``); None falls back to the factory's ``route_delays``.
     """
 
     law: str
@@ -55,6 +62,7 @@ class Design:
     compensators: tuple[DelayCompensator | None, ...]
     controllers: RouteControllers
     network: NetworkCondition
+    route_delays: np.ndarray | None = None
 
     @property
     def delta(self) -> np.ndarray:
@@ -104,7 +112,10 @@ class Design:
             "margin": self.margin,
             "verdict": self.verdict,
             "routes": f.route_labels(),
-            "delays": f.route_delays.tolist(),
+            # The delays passed to design() (the plant's), not the graph's nominal ones.
+            "delays": np.asarray(
+                f.route_delays if self.route_delays is None else self.route_delays
+            ).tolist(),
         }
 
 
@@ -149,4 +160,4 @@ def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None 
         delta = np.broadcast_to(np.asarray(spec.delta, dtype=float), (m,)).copy()
     controllers = RouteControllers(spec.normalizer, spec.gain_per_route(m), delta, spec.theta_max)
     net = network_condition(factory.B, gamma, delta) if spec.law != "consensus" or m else base
-    return Design(spec.law, factory, gamma, d_n, comps, controllers, net)
+    return Design(spec.law, factory, gamma, d_n, comps, controllers, net, np.asarray(delays))
