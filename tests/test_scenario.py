@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy import stats
 
 from swarmsim.errors import ScenarioError
@@ -767,3 +769,95 @@ REPO = Path(__file__).resolve().parents[1]
 )
 def test_repository_folder_path_is_right():
     assert builtin_mod._repo_folder() == REPO / "scenarios"
+
+
+# ---------------------------------------------------------------------- property-based
+
+
+@st.composite
+def graph_scenarios(draw):
+    """A valid ``topology = "graph"`` table: a spanning cycle in random order (so every PP
+    is on a route) plus distinct random chords, per-route delays and random flows."""
+    n = draw(st.integers(2, 8))
+    order = draw(st.permutations(list(range(1, n + 1))))
+    routes = [[order[k], order[(k + 1) % n]] for k in range(n)]
+    extra = draw(
+        st.lists(
+            st.tuples(st.integers(1, n), st.integers(1, n)).filter(lambda p: p[0] != p[1]),
+            max_size=6,
+        )
+    )
+    for s, d in extra:
+        if [s, d] not in routes:
+            routes.append([s, d])
+    routes = draw(st.permutations(routes))
+    delays = draw(st.lists(st.integers(0, 20), min_size=len(routes), max_size=len(routes)))
+    flows = draw(
+        st.lists(
+            st.fixed_dictionaries(
+                {
+                    "pp": st.integers(1, n),
+                    "buffer": st.sampled_from(["input", "output"]),
+                    "rate": st.floats(-1, 1, allow_nan=False),
+                }
+            ),
+            max_size=4,
+        )
+    )
+    table = graph_table([list(r) for r in routes])
+    table["control"] = {"law": "procedure1", "gain": 0.5}
+    table["transport"] = {"delay": delays}
+    table["flows"] = flows
+    return table
+
+
+@settings(max_examples=60, deadline=None)
+@given(graph_scenarios())
+def test_graph_scenarios_round_trip(table):
+    s = parse_scenario(table, "<hyp>")
+    routes = table["factory"]["routes"]
+    assert s.factory.route_labels() == routes
+    assert s.factory.route_delays.tolist() == table["transport"]["delay"]
+    expected = np.zeros(2 * s.factory.n_pp)
+    for fl in table["flows"]:
+        expected[2 * (fl["pp"] - 1) + (0 if fl["buffer"] == "input" else 1)] += fl["rate"]
+    np.testing.assert_allclose(s.flow_vector(), expected, rtol=0, atol=1e-12)
+
+
+def _leaves(node: Any, prefix: tuple = ()) -> list[tuple]:
+    if isinstance(node, dict):
+        return [p for k, v in node.items() for p in _leaves(v, (*prefix, k))] + [prefix]
+    if isinstance(node, list):
+        return [p for i, v in enumerate(node) for p in _leaves(v, (*prefix, i))] + [prefix]
+    return [prefix]
+
+
+JUNK = st.one_of(
+    st.booleans(),
+    st.integers(-5, 400),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.lists(st.integers(-2, 14), max_size=7),
+    st.dictionaries(st.sampled_from(["min", "max", "per", "x"]), st.integers(-1, 13), max_size=4),
+)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_any_corruption_loads_or_raises_a_scenario_error(data):
+    """Fuzz: one leaf replaced or deleted never escapes as another exception type."""
+    table = paper_table()
+    paths = [p for p in _leaves(table) if p]
+    path = data.draw(st.sampled_from(paths))
+    parent: Any = table
+    for k in path[:-1]:
+        parent = parent[k]
+    if data.draw(st.booleans()) and isinstance(parent, dict):
+        del parent[path[-1]]
+    else:
+        parent[path[-1]] = data.draw(JUNK)
+    try:
+        parse_scenario(table, "<fuzz>")
+    except ScenarioError as exc:
+        assert str(exc).startswith("<fuzz>: ")
+        assert exc.key
