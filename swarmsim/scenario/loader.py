@@ -32,12 +32,11 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import re
 import tomllib
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -49,6 +48,7 @@ from swarmsim.errors import FactoryError, ScenarioError
 from swarmsim.factory import Factory, cycle, grid, line, random_factory, star
 from swarmsim.rng import scenario_stream
 from swarmsim.scenario.builtin import resolve_scenario
+from swarmsim.scenario.checks import MISSING, Checker
 from swarmsim.scenario.model import BUFFERS, Disturbance, Flow, Scenario, TransportSpec
 
 __all__ = ["DEFAULT_SEED", "TOPOLOGY_NAMES", "load_scenario", "parse_scenario"]
@@ -97,16 +97,6 @@ _FLOW_KEYS = ("pp", "buffer", "rate")
 _DISTURBANCE_KEYS = ("step", "pp", "buffer", "amount")
 
 
-class _Missing:
-    """Stands for the value of a required key that is absent (shown as ``<missing>``)."""
-
-    def __repr__(self) -> str:
-        return "<missing>"
-
-
-MISSING: Any = _Missing()
-
-
 # ---------------------------------------------------------------------- public API
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate the scenario file ``path`` (a file path or a built-in name such as
@@ -136,7 +126,7 @@ def parse_scenario(table: Mapping[str, Any], source: str, path: Path | None = No
     ``source`` names the table's origin in error messages (a file path or e.g.
     ``<memory>``); ``path`` is stored in :attr:`Scenario.path`.
     """
-    ctx = _Context(source)
+    ctx = Checker(source)
     ctx.check_keys("", table, _TOP_KEYS, required=("name", "steps", "factory", "control"))
     name = ctx.string("name", table["name"])
     if not _NAME_RE.fullmatch(name):
@@ -179,131 +169,8 @@ def parse_scenario(table: Mapping[str, Any], source: str, path: Path | None = No
     )
 
 
-# ---------------------------------------------------------------------- validation helpers
-class _Context:
-    """Typed accessors that raise :class:`ScenarioError` naming ``source`` and the key."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, key: str, value: Any, allowed: str) -> NoReturn:
-        raise ScenarioError(self.source, key, value, allowed)
-
-    def check_keys(
-        self,
-        prefix: str,
-        table: Mapping[str, Any],
-        allowed: tuple[str, ...],
-        required: tuple[str, ...] = (),
-    ) -> None:
-        where = f"[{prefix}]" if prefix else "the top level"
-        for key, value in table.items():
-            if key not in allowed:
-                self.fail(
-                    _join(prefix, key),
-                    value,
-                    f"unknown key; allowed in {where} are {', '.join(allowed)}",
-                )
-        for key in required:
-            if key not in table:
-                self.fail(_join(prefix, key), MISSING, f"required key in {where}")
-
-    def table(self, key: str, value: Any) -> dict[str, Any]:
-        if not isinstance(value, dict):
-            self.fail(key, value, f"a table [{key}]")
-        return value
-
-    def array_of_tables(self, key: str, value: Any) -> list[dict[str, Any]]:
-        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-            self.fail(key, value, f"an array of tables [[{key}]]")
-        return value
-
-    def string(self, key: str, value: Any) -> str:
-        if not isinstance(value, str):
-            self.fail(key, value, "a string")
-        return value
-
-    def choice(self, key: str, value: Any, choices: tuple[str, ...]) -> str:
-        if not isinstance(value, str) or value not in choices:
-            self.fail(key, value, "one of " + ", ".join(repr(c) for c in choices))
-        return value
-
-    def integer(
-        self, key: str, value: Any, minimum: int | None = None, maximum: int | None = None
-    ) -> int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-        if ok and minimum is not None and value < minimum:
-            ok = False
-        if ok and maximum is not None and value > maximum:
-            ok = False
-        if not ok:
-            self.fail(key, value, "an integer" + _range_text(minimum, maximum))
-        return int(value)
-
-    def number(
-        self,
-        key: str,
-        value: Any,
-        *,
-        low: float | None = None,
-        high: float | None = None,
-        open_low: bool = False,
-        open_high: bool = False,
-        what: str = "",
-    ) -> float:
-        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-        if ok and low is not None and (value < low or (open_low and value == low)):
-            ok = False
-        if ok and high is not None and (value > high or (open_high and value == high)):
-            ok = False
-        if not ok:
-            self.fail(
-                key,
-                value,
-                "a finite number" + _interval_text(low, high, open_low, open_high) + what,
-            )
-        return float(value)
-
-    def per_item(
-        self, key: str, value: Any, count: int, noun: str, check: Callable[[str, Any], Any]
-    ) -> Any:
-        """A scalar checked by ``check``, or a list of ``count`` entries (one per ``noun``)
-        each checked by ``check``; returns the scalar or a tuple."""
-        if isinstance(value, list):
-            if len(value) != count:
-                self.fail(
-                    key, value, f"a list of {count} values, one per {noun} (got {len(value)})"
-                )
-            return tuple(check(f"{key}[{k}]", v) for k, v in enumerate(value, start=1))
-        return check(key, value)
-
-
-def _join(prefix: str, key: str) -> str:
-    return f"{prefix}.{key}" if prefix else key
-
-
-def _range_text(minimum: int | None, maximum: int | None) -> str:
-    if minimum is not None and maximum is not None:
-        return f" in {minimum}..{maximum}"
-    if minimum is not None:
-        return f" >= {minimum}"
-    if maximum is not None:
-        return f" <= {maximum}"
-    return ""
-
-
-def _interval_text(low: float | None, high: float | None, open_low: bool, open_high: bool) -> str:
-    if low is not None and high is not None:
-        return f" in {'(' if open_low else '['}{low:g}, {high:g}{')' if open_high else ']'}"
-    if low is not None:
-        return f" {'>' if open_low else '>='} {low:g}"
-    if high is not None:
-        return f" {'<' if open_high else '<='} {high:g}"
-    return ""
-
-
 # ---------------------------------------------------------------------- [factory]
-def _parse_factory(ctx: _Context, table: dict[str, Any], seed: int, scenario_name: str) -> Factory:
+def _parse_factory(ctx: Checker, table: dict[str, Any], seed: int, scenario_name: str) -> Factory:
     ctx.check_keys("factory", table, _FACTORY_KEYS, required=("topology", "production_gain"))
     topology = ctx.choice("factory.topology", table["topology"], TOPOLOGY_NAMES)
     if topology == "graph":
@@ -369,7 +236,7 @@ def _in_id_order(graph: nx.DiGraph) -> nx.DiGraph:
     return ordered
 
 
-def _explicit_graph(ctx: _Context, table: dict[str, Any], scenario_name: str) -> nx.DiGraph:
+def _explicit_graph(ctx: Checker, table: dict[str, Any], scenario_name: str) -> nx.DiGraph:
     """The graph of ``topology = "graph"``: PPs ``1..N`` and the listed routes, in order."""
     if "routes" not in table:
         ctx.fail(
@@ -426,7 +293,7 @@ def _explicit_graph(ctx: _Context, table: dict[str, Any], scenario_name: str) ->
     return graph
 
 
-def _point(ctx: _Context, key: str, value: Any) -> tuple[float, float]:
+def _point(ctx: Checker, key: str, value: Any) -> tuple[float, float]:
     if not (isinstance(value, list) and len(value) == 2):
         ctx.fail(key, value, "a pair [x, y] of finite numbers (metres)")
     return (
@@ -436,14 +303,14 @@ def _point(ctx: _Context, key: str, value: Any) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------------- [transport]
-def _delay_int(ctx: _Context, key: str, value: Any) -> int:
+def _delay_int(ctx: Checker, key: str, value: Any) -> int:
     if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
         return int(value)
     ctx.fail(key, value, "an integer number of control steps >= 0 (0 = no delay)")
 
 
 def _parse_transport(
-    ctx: _Context, table: dict[str, Any], factory: Factory, seed: int
+    ctx: Checker, table: dict[str, Any], factory: Factory, seed: int
 ) -> TransportSpec:
     ctx.check_keys("transport", table, _TRANSPORT_KEYS)
     m = factory.n_routes
@@ -485,7 +352,7 @@ def _parse_transport(
 
 # ---------------------------------------------------------------------- [control]
 def _parse_control(
-    ctx: _Context, table: dict[str, Any], factory: Factory, transport: TransportSpec
+    ctx: Checker, table: dict[str, Any], factory: Factory, transport: TransportSpec
 ) -> ControlSpec:
     ctx.check_keys("control", table, _CONTROL_KEYS, required=("law", "gain"))
     n, m = factory.n_pp, factory.n_routes
@@ -567,13 +434,13 @@ def _parse_control(
 
 
 # ---------------------------------------------------------------------- [[flows]], [[disturbances]]
-def _pp_index(ctx: _Context, key: str, value: Any, factory: Factory) -> int:
+def _pp_index(ctx: Checker, key: str, value: Any, factory: Factory) -> int:
     """0-based index of the PP with user id ``value`` (ids are ``1..N``)."""
     pp = ctx.integer(key, value, minimum=1, maximum=factory.n_pp)
     return factory.pp_ids.index(pp)
 
 
-def _parse_flow(ctx: _Context, key: str, table: dict[str, Any], factory: Factory) -> Flow:
+def _parse_flow(ctx: Checker, key: str, table: dict[str, Any], factory: Factory) -> Flow:
     ctx.check_keys(key, table, _FLOW_KEYS, required=_FLOW_KEYS)
     return Flow(
         pp=_pp_index(ctx, f"{key}.pp", table["pp"], factory),
@@ -583,7 +450,7 @@ def _parse_flow(ctx: _Context, key: str, table: dict[str, Any], factory: Factory
 
 
 def _parse_disturbance(
-    ctx: _Context, key: str, table: dict[str, Any], factory: Factory, steps: int
+    ctx: Checker, key: str, table: dict[str, Any], factory: Factory, steps: int
 ) -> Disturbance:
     ctx.check_keys(key, table, _DISTURBANCE_KEYS, required=_DISTURBANCE_KEYS)
     return Disturbance(
