@@ -50,6 +50,7 @@ def test_paper_design_block(paper_cycle, law, d_n, gamma, delta_min):
     assert block["nominal_delay"] == [0 if d_n is None else d_n] * 6
     assert block["gain"] == [0.75] * 6
     assert all(c["holds"] for c in dsg.certificates())
+    json.dumps(dsg.certificates())  # the CLI prints them as JSON
     assert [c["pp"] for c in dsg.certificates()] == [1, 2, 3, 4, 5, 6]
     assert (dsg.compensators[0] is None) == (d_n is None)
 

@@ -293,6 +293,15 @@ def test_certificate_fails_when_omega_is_perturbed():
     assert cert.max_eig_lyapunov > PSD_TOL and not cert.holds
 
 
+def test_compensator_accepts_integral_numbers():
+    ref = DelayCompensator(0.1, 2)
+    for d in (2.0, np.int64(2)):
+        comp = DelayCompensator(np.float64(0.1), d)
+        assert type(comp.d) is int and type(comp.h) is float
+        np.testing.assert_array_equal(comp.Omega, ref.Omega)
+        assert comp.certificate().holds
+
+
 @pytest.mark.parametrize("h, d", [(0.0, 1), (1.0, 1), (0.1, 0), (0.1, -2), (0.1, 1.5)])
 def test_compensator_validation(h, d):
     with pytest.raises(ValueError):

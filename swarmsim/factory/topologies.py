@@ -106,7 +106,7 @@ def random_factory(n: int, *, seed: int | np.random.SeedSequence = 0, extra_rout
         g.add_node(i + 1, pos=(float(xy[i, 0]), float(xy[i, 1])))
     for k in range(n):
         g.add_edge(int(order[k]), int(order[(k + 1) % n]))
-    n_extra = int(round(extra_routes * n))
+    n_extra = round(extra_routes * n)
     tries = 0
     while n_extra > 0 and tries < 50 * n:
         tries += 1

@@ -98,6 +98,10 @@ class DelayCompensator:
             raise ValueError(f"production gain h = {self.h!r} must lie in (0, 1)")
         if int(self.d) != self.d or self.d < 1:
             raise ValueError(f"compensator delay d = {self.d!r} must be an integer >= 1 (steps)")
+        # Store plain Python numbers: a float d (e.g. 2.0 read from a file) breaks the block
+        # sizes and ranges below, and numpy scalars would leak into to_dict().
+        object.__setattr__(self, "h", float(self.h))
+        object.__setattr__(self, "d", int(self.d))
 
     @property
     def size(self) -> int:
