@@ -1,0 +1,236 @@
+"""``record_directory``: a recording from a results directory already on disk.
+
+Reads the files of docs/architecture.md ("Result files") for one replicate and calls
+:func:`~swarmsim.recording.record.record_run`. Only ``summary.json`` and
+``trajectories.parquet`` are required; routes, positions, trips and events are drawn when
+present. The factory (layout included) comes from the directory's ``scenario.toml``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from swarmsim.factory.factory import Factory
+from swarmsim.factory.topologies import TOPOLOGIES, build_topology
+from swarmsim.recording.events import disturbance_events
+from swarmsim.recording.inputs import RecordingError
+from swarmsim.recording.record import record_run
+
+__all__ = ["levels_from_trajectories", "load_factory", "record_directory"]
+
+
+def record_directory(
+    result_dir: str | os.PathLike,
+    rrd_path: str | os.PathLike,
+    replicate: int = 0,
+    *,
+    samples_per_step: int = 4,
+    spawn: bool = False,
+    factory: Factory | None = None,
+) -> Path:
+    """Record replicate ``replicate`` of the run in ``result_dir`` to ``rrd_path``.
+
+    ``factory`` overrides the factory read from ``scenario.toml``. Sim time per step is
+    ``summary["step_seconds"]`` when the summary has it, else 1 s.
+    """
+    root = Path(result_dir)
+    if not root.is_dir():
+        raise RecordingError(str(root), "result_dir", str(root), "an existing results directory")
+    summary = _read_summary(root / "summary.json")
+    steps = summary.get("steps")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise RecordingError(str(root / "summary.json"), "steps", steps, "an integer >= 1")
+    design = summary.get("design") or {}
+    traj = _read(root / "trajectories.parquet", required=True)
+    levels = levels_from_trajectories(traj, replicate, root / "trajectories.parquet")
+    if factory is None:
+        factory = load_factory(root, design, levels[0])
+    delays = _delays(design, factory, root / "summary.json")
+    frames = {
+        name: _replicate_rows(_read(root / f"{name}.parquet"), replicate)
+        for name in ("routes", "positions", "trips", "events")
+    }
+    events = _with_disturbances(frames["events"], root / "scenario.toml")
+    return record_run(
+        rrd_path,
+        factory=factory,
+        levels=levels,
+        steps=steps,
+        routes_frame=frames["routes"],
+        positions_frame=frames["positions"],
+        trips_frame=frames["trips"],
+        events_frame=events,
+        samples_per_step=samples_per_step,
+        spawn=spawn,
+        delays=delays,
+        step_seconds=float(summary.get("step_seconds", 1.0)),
+        name=f"{summary.get('scenario', factory.name)} (replicate {replicate})",
+    )
+
+
+def levels_from_trajectories(
+    frame: pd.DataFrame, replicate: int, source: str | os.PathLike
+) -> np.ndarray:
+    """``(T+1, 2N)`` levels of one replicate from ``trajectories.parquet`` rows."""
+    src = str(source)
+    for col in ("replicate", "step", "pp", "buffer", "level"):
+        if col not in frame.columns:
+            raise RecordingError(src, "columns", sorted(frame.columns), f"must include {col}")
+    rows = frame[frame["replicate"] == replicate]
+    if rows.empty:
+        have = sorted(pd.unique(frame["replicate"]).tolist())
+        raise RecordingError(
+            src, "replicate", replicate, f"one of the replicates in the file: {have[:10]}"
+        )
+    buffer = rows["buffer"].astype(str)
+    if not buffer.isin(("input", "output")).all():
+        raise RecordingError(
+            src, "buffer", buffer[~buffer.isin(("input", "output"))].iloc[0], "input or output"
+        )
+    step = rows["step"].to_numpy(dtype=np.int64)
+    col = 2 * (rows["pp"].to_numpy(dtype=np.int64) - 1) + (buffer == "output").to_numpy(
+        dtype=np.int64
+    )
+    n_steps, n_buf = int(step.max()) + 1, int(col.max()) + 1
+    if step.min() < 0 or col.min() < 0 or len(rows) != n_steps * n_buf:
+        raise RecordingError(
+            src, "rows", len(rows), f"one row per step 0..{n_steps - 1}, PP and buffer"
+        )
+    levels = np.full((n_steps, n_buf), np.nan)
+    levels[step, col] = rows["level"].to_numpy(dtype=float)
+    if np.isnan(levels).any():
+        raise RecordingError(
+            src, "(step, pp, buffer)", "duplicate rows", "one row per step, PP and buffer"
+        )
+    return levels
+
+
+def load_factory(root: Path, design: dict[str, Any], initial: np.ndarray) -> Factory:
+    """The factory of the run in ``root``: from ``scenario.toml`` through the scenario
+    loader when it is available, else from the file's ``[factory]`` table (named topology
+    or explicit routes), else from ``summary.design.routes``. The routes must match
+    ``design.routes`` when the summary lists them.
+    """
+    toml_path = root / "scenario.toml"
+    factory = _factory_from_loader(toml_path) or _factory_from_table(toml_path, initial)
+    routes = design.get("routes")
+    if factory is None:
+        if not routes:
+            raise RecordingError(
+                str(root), "scenario.toml", None, "a scenario.toml or summary.design.routes"
+            )
+        g = nx.DiGraph()
+        g.add_nodes_from(range(1, initial.size // 2 + 1))
+        g.add_edges_from(tuple(r) for r in routes)
+        factory = Factory.from_graph(
+            g, h=0.5, input_levels=initial[0::2], output_levels=initial[1::2]
+        )
+    if routes is not None and [list(map(str, r)) for r in routes] != [
+        list(map(str, r)) for r in factory.route_labels()
+    ]:
+        raise RecordingError(
+            str(root / "summary.json"),
+            "design.routes",
+            routes,
+            f"the scenario's routes {factory.route_labels()}",
+        )
+    return factory
+
+
+def _factory_from_loader(toml_path: Path) -> Factory | None:
+    if not toml_path.is_file():
+        return None
+    try:
+        loader = importlib.import_module("swarmsim.scenario.loader")
+    except ImportError:
+        return None
+    load = getattr(loader, "load_scenario", None)
+    return load(toml_path).factory if callable(load) else None
+
+
+def _factory_from_table(toml_path: Path, initial: np.ndarray) -> Factory | None:
+    if not toml_path.is_file():
+        return None
+    with toml_path.open("rb") as fh:
+        table = tomllib.load(fh).get("factory", {})
+    kind = table.get("topology", "cycle")
+    n = initial.size // 2
+    # The recording draws the layout; gains do not matter, a valid placeholder is used.
+    kw = {"h": 0.5, "input_levels": initial[0::2], "output_levels": initial[1::2]}
+    if kind in TOPOLOGIES:
+        return build_topology(kind, int(table.get("size", n)), seed=int(table.get("seed", 0)), **kw)
+    if kind == "graph" and "routes" in table:
+        g = nx.DiGraph()
+        g.add_nodes_from(range(1, n + 1))
+        g.add_edges_from(tuple(r) for r in table["routes"])
+        return Factory.from_graph(g, **kw)
+    raise RecordingError(
+        str(toml_path), "factory.topology", kind, f"one of {', '.join((*TOPOLOGIES, 'graph'))}"
+    )
+
+
+def _read_summary(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise RecordingError(
+            str(path.parent), "summary.json", None, "a results directory with summary.json"
+        )
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise RecordingError(str(path), "json", str(exc), "valid JSON") from None
+
+
+def _read(path: Path, required: bool = False) -> pd.DataFrame | None:
+    if not path.is_file():
+        if required:
+            raise RecordingError(
+                str(path.parent), path.name, None, "a results directory with this file"
+            )
+        return None
+    return pd.read_parquet(path)
+
+
+def _replicate_rows(frame: pd.DataFrame | None, replicate: int) -> pd.DataFrame | None:
+    if frame is None or "replicate" not in frame.columns:
+        return frame
+    rows = frame[frame["replicate"] == replicate]
+    return rows if len(rows) else None
+
+
+def _delays(design: dict[str, Any], factory: Factory, source: Path) -> np.ndarray | None:
+    delays = design.get("delays")
+    if delays is None:
+        return None
+    arr = np.asarray(delays, dtype=float)
+    if arr.shape != (factory.n_routes,) or (arr < 0).any() or not np.all(arr == np.round(arr)):
+        raise RecordingError(
+            str(source), "design.delays", delays, f"{factory.n_routes} integer delays >= 0 (steps)"
+        )
+    return arr.astype(np.int64)
+
+
+def _with_disturbances(events: pd.DataFrame | None, toml_path: Path) -> pd.DataFrame | None:
+    """Add the scenario's disturbances when ``events.parquet`` does not list any."""
+    if events is not None and (events["kind"].astype(str) == "disturbance").any():
+        return events
+    if not toml_path.is_file():
+        return events
+    with toml_path.open("rb") as fh:
+        dist = tomllib.load(fh).get("disturbances", [])
+    if not dist:
+        return events
+    extra = disturbance_events(dist)
+    return (
+        extra
+        if events is None
+        else pd.concat([events[["time", "kind", "text"]], extra], ignore_index=True)
+    )

@@ -1,0 +1,109 @@
+"""Geometry of the factory floor as the recording draws it.
+
+The floor uses the factory's layout (``Factory.positions``, metres) unchanged, so recorded
+positions equal those of ``positions.parquet``. rerun's 2-D views draw y downwards, so the
+floor appears mirrored top-to-bottom against a y-up plot of the layout; the graph view uses
+the same orientation, and the stock bars grow upwards on screen. A route
+``s -> d`` is the straight segment from PP ``s`` to PP ``d``; a vehicle at a PP sits at the
+PP's position. Each PP is drawn as a square frame holding two bars, its input buffer on the
+left and its output buffer on the right, whose height and colour follow the stock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from swarmsim.factory.factory import Factory
+
+__all__ = ["GRAPH_EXTENT_POINTS", "FloorLayout", "stock_bars"]
+
+#: Width of the graph view's layout, in UI points (GraphView coordinates are UI points;
+#: layouts in metres would put the nodes on top of each other).
+GRAPH_EXTENT_POINTS = 400.0
+
+#: A PP frame's half side as a fraction of the distance to the nearest other PP.
+_FRAME_FRACTION = 0.2
+
+#: Half side (metres) used when all PPs sit at one point.
+_FALLBACK_HALF_SIDE = 1.0
+
+
+@dataclass(frozen=True)
+class FloorLayout:
+    """Where things are drawn, in metres on the floor.
+
+    Attributes
+    ----------
+    pp_xy:
+        ``(N, 2)`` PP positions.
+    segments:
+        ``(M, 2, 2)`` route segments ``[[x_s, y_s], [x_d, y_d]]``, in route order.
+    half_side:
+        Half side of a PP frame (metres).
+    graph_xy:
+        ``(N, 2)`` node positions for the graph view, in UI points (y down, as the floor).
+    """
+
+    pp_xy: np.ndarray
+    segments: np.ndarray
+    half_side: float
+    graph_xy: np.ndarray
+
+    @classmethod
+    def from_factory(cls, factory: Factory) -> FloorLayout:
+        xy = np.asarray(factory.positions, dtype=float)
+        segments = np.stack([xy[factory.route_source], xy[factory.route_dest]], axis=1)
+        # Nearest-neighbour distance with a k-d tree: O(N log N), fine for N = 10,000.
+        dist, _ = cKDTree(xy).query(xy, k=2)
+        nearest = dist[:, 1]
+        positive = nearest[nearest > 0]
+        half = _FRAME_FRACTION * float(positive.min()) if positive.size else _FALLBACK_HALF_SIDE
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        extent = float((hi - lo).max())
+        scale = GRAPH_EXTENT_POINTS / extent if extent > 0 else 1.0
+        centre = (lo + hi) / 2
+        graph_xy = (xy - centre) * scale
+        return cls(pp_xy=xy, segments=segments, half_side=half, graph_xy=graph_xy)
+
+    @property
+    def vehicle_radius(self) -> float:
+        """Radius of a vehicle point (metres)."""
+        return 0.25 * self.half_side
+
+    def frame_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres ``(N, 2)`` and half sizes ``(N, 2)`` of the PP frames."""
+        n = self.pp_xy.shape[0]
+        return self.pp_xy.copy(), np.full((n, 2), self.half_side)
+
+
+def stock_bars(
+    layout: FloorLayout, levels: np.ndarray, scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and half sizes of the stock bars, each ``(S, 2N, 2)``.
+
+    ``levels`` is ``(S, 2N)`` in the stacked order ``[x_I^1, x_O^1, ...]`` (units of
+    material); a bar is full at ``scale`` units. A bar stands on the bottom edge of its PP's
+    frame as seen on screen (the larger y, since the view draws y downwards) and grows
+    upwards; a negative stock hangs below that edge, so it is visible at a glance.
+    """
+    levels = np.asarray(levels, dtype=float)
+    s, nb = levels.shape
+    a = layout.half_side
+    # x offset of the input (left) and output (right) bar from the PP centre.
+    offset = np.tile(np.array([-a / 2, a / 2]), nb // 2)
+    base_x = np.repeat(layout.pp_xy[:, 0], 2) + offset
+    bottom = np.repeat(layout.pp_xy[:, 1], 2) + a
+    height = (
+        2 * a * np.clip(np.abs(levels) / scale, 0.0, 1.0) if scale > 0 else np.zeros_like(levels)
+    )
+    centre_y = np.where(levels >= 0, bottom - height / 2, bottom + height / 2)
+    centres = np.empty((s, nb, 2))
+    centres[..., 0] = base_x
+    centres[..., 1] = centre_y
+    halves = np.empty((s, nb, 2))
+    halves[..., 0] = 0.4 * a
+    halves[..., 1] = height / 2
+    return centres, halves

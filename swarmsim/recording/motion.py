@@ -1,0 +1,208 @@
+"""Positions of moving things at the recording's sample ticks.
+
+The recording samples motion at ``samples_per_step`` ticks per control step,
+``tau = k / samples_per_step`` for ``k = 0 .. T * samples_per_step``. Three sources:
+
+* ``positions.parquet`` (vehicle level): resampled at the ticks. Between two samples of a
+  vehicle on the same route in the same state the position is interpolated linearly (both
+  samples lie on the route's segment, so every point between them does too); otherwise the
+  last sample is held, so a vehicle never cuts a corner.
+* ``trips.parquet`` (vehicle level, when no positions are given): a vehicle on a trip moves
+  at constant speed from its origin PP (at ``depart``) to its destination PP (at
+  ``arrive``); between trips it waits, idle, at the PP where its last trip ended, and before
+  its first trip at that trip's origin.
+* the aggregate model's dispatches ``u_a`` (no vehicles): a unit dispatched at step ``t`` on a
+  route with delay ``d`` leaves ``O^s`` in ``x(t+1)`` and first shows in ``I^d`` in
+  ``x(t+d+1)`` (NOTES.md), so it is drawn moving from PP ``s`` at ``tau = t`` to PP ``d`` at
+  ``tau = t+d+1`` and is visible strictly in between: at every integer step the points in
+  transit plus the buffers account for all the material. A virtual ``-1`` is drawn the same
+  way in the ``virtual`` colour (it is a negative unit on its way to ``I^d``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from swarmsim.recording.floor import FloorLayout
+from swarmsim.recording.inputs import RecordingError
+from swarmsim.recording.palette import STATE_CLASS
+
+__all__ = [
+    "TransitPoints",
+    "VehicleTracks",
+    "sample_ticks",
+    "tick_steps",
+    "tracks_from_positions",
+    "tracks_from_trips",
+    "transit_points",
+]
+
+#: Tolerance (steps) when matching a sample time to a tick: times such as ``k * 0.25``
+#: computed in floating point must land on tick ``k``.
+TICK_EPS = 1e-9
+
+
+def sample_ticks(steps: int, samples_per_step: int) -> np.ndarray:
+    """``(T * samples_per_step + 1,)`` sample times in control steps, from 0 to ``steps``."""
+    return np.arange(steps * samples_per_step + 1, dtype=float) / samples_per_step
+
+
+def tick_steps(ticks: np.ndarray) -> np.ndarray:
+    """The ``step`` timeline value of each tick: ``ceil(tau)``.
+
+    A sample inside step ``s``'s motion, ``s - 1 < tau <= s``, carries ``step = s``; the last
+    of them is ``tau = s`` itself, so on the ``step`` timeline the viewer shows the positions
+    at exactly the state ``x(s)`` the buffer series show.
+    """
+    return np.ceil(np.asarray(ticks) - TICK_EPS).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class VehicleTracks:
+    """Vehicle positions at the ticks.
+
+    ``ids`` ``(V,)`` vehicle ids; ``xy`` ``(S, V, 2)`` float32 metres; ``state`` ``(S, V)``
+    uint16 class ids of :data:`~swarmsim.recording.palette.STATES`.
+    """
+
+    ids: np.ndarray
+    xy: np.ndarray
+    state: np.ndarray
+
+
+@dataclass(frozen=True)
+class TransitPoints:
+    """Units in transit (aggregate model), ragged over the ticks.
+
+    ``xy`` ``(P, 2)`` float32 metres and ``state`` ``(P,)`` uint16 class ids, ordered by tick;
+    ``lengths`` ``(S,)`` the number of points at each tick.
+    """
+
+    xy: np.ndarray
+    state: np.ndarray
+    lengths: np.ndarray
+
+
+def _state_ids(values: pd.Series, source: str) -> np.ndarray:
+    codes = values.astype(str).map(STATE_CLASS)
+    if codes.isna().any():
+        bad = values[codes.isna()].iloc[0]
+        raise RecordingError(source, "state", bad, f"one of {', '.join(STATE_CLASS)}")
+    return codes.to_numpy(dtype=np.uint16)
+
+
+def _latest_index(vidx: np.ndarray, times: np.ndarray, n_vehicles: int, ticks: np.ndarray):
+    """For rows sorted by (vehicle, time): the row of each vehicle's latest time <= tick.
+
+    Returns ``(idx, before)``, both ``(S, V)``: ``idx`` the row (a vehicle's first row when
+    the tick precedes all its rows) and ``before`` True in that case. Vectorized with one
+    ``searchsorted`` on the key ``vehicle * span + time``.
+    """
+    t0 = min(float(times.min()), float(ticks.min()))
+    span = max(float(times.max()), float(ticks.max())) - t0 + 2.0
+    key = vidx * span + (times - t0)
+    query = np.arange(n_vehicles)[None, :] * span + (ticks[:, None] - t0) + TICK_EPS
+    idx = np.searchsorted(key, query, side="right") - 1
+    first = np.searchsorted(vidx, np.arange(n_vehicles), side="left")
+    before = idx < first[None, :]
+    idx = np.where(before, first[None, :], idx)
+    return idx, before
+
+
+def tracks_from_positions(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTracks:
+    """Resample ``positions.parquet`` rows (one replicate) at ``ticks``."""
+    f = frame.sort_values(["vehicle", "time"], kind="stable")
+    ids, vidx = np.unique(f["vehicle"].to_numpy(), return_inverse=True)
+    times = f["time"].to_numpy(dtype=float)
+    xy = f[["x", "y"]].to_numpy(dtype=float)
+    state = _state_ids(f["state"], "positions")
+    route = f["route"].to_numpy(dtype=np.int64)
+    idx, before = _latest_index(vidx, times, ids.size, ticks)
+    nxt = np.minimum(idx + 1, times.size - 1)
+    t = ticks[:, None]
+    moving = (
+        ~before
+        & (nxt > idx)
+        & (vidx[nxt] == vidx[idx])
+        & (route[nxt] == route[idx])
+        & (route[idx] != 0)
+        & (state[nxt] == state[idx])
+        & (times[nxt] > times[idx])
+    )
+    dt = np.where(moving, times[nxt] - times[idx], 1.0)
+    frac = np.where(moving, np.clip((t - times[idx]) / dt, 0.0, 1.0), 0.0)
+    pos = xy[idx] + frac[..., None] * (xy[nxt] - xy[idx])
+    return VehicleTracks(ids=ids, xy=pos.astype(np.float32), state=state[idx])
+
+
+def tracks_from_trips(trips: pd.DataFrame, ticks: np.ndarray, layout: FloorLayout) -> VehicleTracks:
+    """Vehicle positions at ``ticks`` from ``trips.parquet`` rows (one replicate).
+
+    Lost dispatches (``kind == "lost"``, no arrival) move nothing and are left out.
+    """
+    f = trips[(trips["kind"].astype(str) != "lost") & trips["arrive"].notna()]
+    if f.empty:
+        raise RecordingError("trips", "kind", "lost", "at least one trip that arrives (none found)")
+    f = f.sort_values(["vehicle", "depart"], kind="stable")
+    n_pp = layout.pp_xy.shape[0]
+    ends = f[["origin", "destination"]].to_numpy(dtype=np.int64)
+    bad = (ends < 1) | (ends > n_pp)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise RecordingError(
+            "trips", ("origin", "destination")[c], int(ends[r, c]), f"a PP in 1..{n_pp}"
+        )
+    ids, vidx = np.unique(f["vehicle"].to_numpy(), return_inverse=True)
+    depart = f["depart"].to_numpy(dtype=float)
+    arrive = f["arrive"].to_numpy(dtype=float)
+    state = _state_ids(f["kind"], "trips")
+    o_xy = layout.pp_xy[ends[:, 0] - 1]
+    d_xy = layout.pp_xy[ends[:, 1] - 1]
+    idx, before = _latest_index(vidx, depart, ids.size, ticks)
+    t = ticks[:, None]
+    on_trip = ~before & (t <= arrive[idx] + TICK_EPS)
+    duration = arrive[idx] - depart[idx]
+    frac = np.where(
+        duration > 0, np.clip((t - depart[idx]) / np.where(duration > 0, duration, 1.0), 0, 1), 1.0
+    )
+    frac = np.where(on_trip, frac, np.where(before, 0.0, 1.0))
+    pos = o_xy[idx] + frac[..., None] * (d_xy[idx] - o_xy[idx])
+    st = np.where(on_trip, state[idx], STATE_CLASS["idle"]).astype(np.uint16)
+    return VehicleTracks(ids=ids, xy=pos.astype(np.float32), state=st)
+
+
+def transit_points(
+    u_a: np.ndarray,
+    delays: np.ndarray,
+    ticks: np.ndarray,
+    samples_per_step: int,
+    layout: FloorLayout,
+) -> TransitPoints:
+    """Units in transit of the aggregate model at ``ticks``.
+
+    ``u_a`` is ``(T, M)`` units dispatched per step and route (rounded to whole units; the
+    sign gives loaded ``+1`` or virtual ``-1``); ``delays`` ``(M,)`` steps.
+    """
+    u = np.rint(np.asarray(u_a, dtype=float)).astype(np.int64)
+    t, k = np.nonzero(u)
+    units = u[t, k]
+    count = np.abs(units)  # a dispatch of n units is drawn as n points on top of each other
+    t, k, sign = np.repeat(t, count), np.repeat(k, count), np.repeat(np.sign(units), count)
+    d = np.asarray(delays, dtype=np.int64)[k]
+    sps = samples_per_step
+    first = t * sps + 1  # first tick strictly after the dispatch
+    n_vis = (d + 1) * sps - 1  # ticks strictly between departure and arrival
+    n_vis = np.clip(np.minimum(n_vis, ticks.size - first), 0, None)
+    offsets = np.repeat(np.cumsum(n_vis) - n_vis, n_vis)
+    unit = np.repeat(np.arange(t.size), n_vis)
+    tick = first[unit] + (np.arange(unit.size) - offsets)
+    frac = (ticks[tick] - t[unit]) / (d[unit] + 1)
+    seg = layout.segments[k[unit]]
+    xy = seg[:, 0] + frac[:, None] * (seg[:, 1] - seg[:, 0])
+    cls = np.where(sign[unit] > 0, STATE_CLASS["loaded"], STATE_CLASS["virtual"]).astype(np.uint16)
+    order = np.argsort(tick, kind="stable")
+    lengths = np.bincount(tick, minlength=ticks.size)
+    return TransitPoints(xy=xy[order].astype(np.float32), state=cls[order], lengths=lengths)
