@@ -34,7 +34,7 @@ __all__ = ["AggregateResult", "simulate_aggregate"]
 
 #: Random numbers are drawn per replicate in blocks of steps; a block's uniforms take at
 #: most this many bytes (float32), which bounds memory for large factories.
-DRAW_BLOCK_BYTES = 32 * 2**20
+DRAW_BLOCK_BYTES = 128 * 2**20
 #: Below this many replicates per thread, a second thread costs more than it saves.
 MIN_REPLICATES_PER_THREAD = 512
 STREAMS = ("actuator", "delay")
@@ -50,10 +50,10 @@ class AggregateResult:
         What was run.
     seed:
         Root seed of the run.
-    levels_bmajor:
-        ``(T+1, 2N, R)`` stock levels (units of material), buffer-major storage.
+    levels:
+        ``(R, T+1, 2N)`` stock levels (units of material); may be a transposed view.
     in_transit:
-        ``(T+1, R)`` units dispatched but not yet arrived (negative for virtual -1 units).
+        ``(R, T+1)`` units dispatched but not yet arrived (negative for virtual -1 units).
     detail:
         Replicate indices for which ``u_c`` and ``u_a`` are kept.
     u_c, u_a:
@@ -65,41 +65,37 @@ class AggregateResult:
     scenario: Scenario
     design: Design
     seed: int
-    levels_bmajor: np.ndarray
+    levels: np.ndarray
     in_transit: np.ndarray
     detail: tuple[int, ...]
     u_c: np.ndarray
     u_a: np.ndarray
     route_delays: np.ndarray
     wall_s: float = 0.0
+    backend: str = "compiled"
     model: str = field(default="aggregate")
 
     @property
-    def levels(self) -> np.ndarray:
-        """``(R, T+1, 2N)`` stock levels (a view)."""
-        return self.levels_bmajor.transpose(2, 0, 1)
-
-    @property
     def replicates(self) -> int:
-        return int(self.levels_bmajor.shape[2])
+        return int(self.levels.shape[0])
 
     @property
     def steps(self) -> int:
-        return int(self.levels_bmajor.shape[0] - 1)
+        return int(self.levels.shape[1] - 1)
 
     def mass_balance_error(self) -> np.ndarray:
-        """``(T+1, R)``: buffers + in transit - (initial + flows + disturbances)."""
+        """``(R, T+1)``: buffers + in transit - (initial + flows + disturbances)."""
         sc = self.scenario
         t = np.arange(self.steps + 1)
         expected = sc.factory.x0.sum() + sc.flow_vector().sum() * t
         for step, amounts in sc.disturbance_table().items():
             expected = expected + np.where(t >= step, amounts.sum(), 0.0)
-        total = self.levels_bmajor.sum(axis=1) + self.in_transit
-        return total - expected[:, None]
+        total = self.levels.sum(axis=2) + self.in_transit
+        return total - expected[None, :]
 
     def trajectories(self) -> pd.DataFrame:
         """Tidy frame: ``replicate, step, pp, buffer, level``."""
-        return levels_frame(self.levels_bmajor)
+        return levels_frame(self.levels)
 
     def routes_frame(self) -> pd.DataFrame:
         """Tidy frame of the detailed replicates: ``replicate, step, route, u_c, u_a``."""
@@ -122,13 +118,17 @@ class AggregateResult:
         return {
             "delay_kind": self.scenario.transport.kind,
             "mass_balance_max_error": float(err),
-            "in_transit_final_mean": float(self.in_transit[-1].mean()),
+            "in_transit_final_mean": float(self.in_transit[:, -1].mean()),
+            "backend": self.backend,
         }
 
 
-def levels_frame(levels_bmajor: np.ndarray) -> pd.DataFrame:
-    """``(T+1, 2N, R)`` levels as the tidy ``trajectories`` frame (rows ordered replicate, step, pp, buffer)."""
-    t1, nb, r = levels_bmajor.shape
+def levels_frame(levels: np.ndarray) -> pd.DataFrame:
+    """``(R, T+1, 2N)`` levels as the tidy ``trajectories`` frame.
+
+    Rows are ordered by replicate, step, PP, buffer (input first).
+    """
+    r, t1, nb = levels.shape
     n = nb // 2
     return pd.DataFrame(
         {
@@ -138,7 +138,7 @@ def levels_frame(levels_bmajor: np.ndarray) -> pd.DataFrame:
             "buffer": pd.Categorical.from_codes(
                 np.tile(np.arange(nb) % 2, r * t1), ["input", "output"]
             ),
-            "level": levels_bmajor.transpose(2, 0, 1).ravel(),
+            "level": np.ascontiguousarray(levels).ravel(),
         }
     )
 
@@ -189,6 +189,7 @@ class _Kernel:
             s: (a[0::2][:, None], a[1::2][:, None]) for s, a in scenario.disturbance_table().items()
         }
         # Compensator: y_I = c1[0,0] x_I + c1[0,1] x_O + sum_k ck[0,0] uI(t-k) + ck[0,1] uO(t-k)
+        self.compensators = dsg.compensators
         self.compensated = any(cp is not None for cp in dsg.compensators)
         self.hist_len = int(max((cp.d for cp in dsg.compensators if cp is not None), default=0))
         n, k = self.n, self.hist_len
@@ -259,7 +260,7 @@ def _run_chunk(
                 uni[j, :nb] = st["actuator"].random((nb, m), dtype=np.float32)
                 if dly is not None:
                     dly[j, :nb] = st["delay"].integers(kern.low, kern.high + 1, size=(nb, m))
-            uni_t = np.ascontiguousarray(uni[:, :nb].transpose(1, 2, 0))  # (nb, m, r)
+            uni_t = np.ascontiguousarray(uni[:, :nb].transpose(1, 2, 0))  # (nb, m, r)  # (nb, m, r)
             if dly is not None:
                 dly_t = np.ascontiguousarray(dly[:, :nb].transpose(1, 2, 0))
         # 1. imbalance signals read by the route controllers
@@ -374,6 +375,7 @@ def simulate_aggregate(
     *,
     detail: Sequence[int] = (0,),
     design_override: Design | None = None,
+    backend: str = "compiled",
     threads: int | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> AggregateResult:
@@ -387,15 +389,18 @@ def simulate_aggregate(
         Number of replicates R.
     seed:
         Root seed (default: the scenario's). Replicate ``r`` uses child ``r`` of
-        ``SeedSequence(seed)``, so its result does not depend on R or ``threads``.
+        ``SeedSequence(seed)``, so its result does not depend on R, the backend or threads.
     steps:
         Number of control steps T (default: the scenario's).
     detail:
         Replicates whose ``u_c`` and ``u_a`` are kept.
     design_override:
         Use this design instead of running the scenario's design procedure.
+    backend:
+        ``"compiled"`` (numba kernel, parallel over replicates; the default) or ``"numpy"``
+        (the reference implementation the tests hold the kernel to).
     threads:
-        Worker threads over blocks of replicates (default: up to 2 when R is large).
+        ``numpy`` backend only: worker threads over blocks of replicates.
     progress:
         Called with the number of replicate-steps done since the last call.
     """
@@ -405,21 +410,48 @@ def simulate_aggregate(
         raise ValueError(f"steps = {steps!r} must be >= 1")
     if replicates < 1:
         raise ValueError(f"replicates = {replicates!r} must be >= 1")
+    if backend not in ("compiled", "numpy"):
+        raise ValueError(f"backend = {backend!r}: allowed are 'compiled', 'numpy'")
     detail = tuple(sorted({int(k) for k in detail if 0 <= int(k) < replicates}))
     dsg = design_override or design(scenario.factory, scenario.control, scenario.transport.delays)
     kern = _Kernel(scenario, dsg, steps)
+    m = scenario.factory.n_routes
+    u_c = np.zeros((len(detail), steps, m))
+    u_a = np.zeros_like(u_c)
+    streams = replicate_streams(seed, replicates, STREAMS if kern.trip_delays else STREAMS[:1])
+    t0 = time.perf_counter()
+    if backend == "numpy":
+        levels, transit = _simulate_numpy(
+            kern, scenario, streams, detail, u_c, u_a, threads, progress
+        )
+    else:
+        levels, transit = _simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress)
+    wall = time.perf_counter() - t0
+    return AggregateResult(
+        scenario=scenario,
+        design=dsg,
+        seed=seed,
+        levels=levels,
+        in_transit=transit,
+        detail=detail,
+        u_c=u_c,
+        u_a=u_a,
+        route_delays=scenario.transport.delays.copy(),
+        wall_s=wall,
+        backend=backend,
+    )
+
+
+def _simulate_numpy(kern, scenario, streams, detail, u_c, u_a, threads, progress):
+    """Reference backend: whole-array NumPy steps over blocks of replicates (threads)."""
     f = scenario.factory
+    replicates, steps = len(streams), kern.steps
     levels = np.empty((steps + 1, f.n_buffers, replicates))
     transit = np.empty((steps + 1, replicates))
-    u_c = np.zeros((len(detail), steps, f.n_routes))
-    u_a = np.zeros_like(u_c)
-    streams = replicate_streams(seed, replicates, STREAMS)
     if threads is None:
         threads = 2 if replicates >= 2 * MIN_REPLICATES_PER_THREAD else 1
     threads = max(1, min(int(threads), replicates))
     bounds = np.linspace(0, replicates, threads + 1).astype(int)
-    x0 = f.x0
-    t0 = time.perf_counter()
 
     def work(c: int) -> None:
         a, b = int(bounds[c]), int(bounds[c + 1])
@@ -428,7 +460,15 @@ def simulate_aggregate(
         uc_v = np.zeros((len(local), steps, f.n_routes))
         ua_v = np.zeros_like(uc_v)
         _run_chunk(
-            kern, x0, streams[a:b], levels[:, :, a:b], transit[:, a:b], local, uc_v, ua_v, progress
+            kern,
+            f.x0,
+            streams[a:b],
+            levels[:, :, a:b],
+            transit[:, a:b],
+            local,
+            uc_v,
+            ua_v,
+            progress,
         )
         for j, row in enumerate(rows):
             u_c[row] = uc_v[j]
@@ -439,16 +479,73 @@ def simulate_aggregate(
     else:
         with ThreadPoolExecutor(threads) as pool:
             list(pool.map(work, range(threads)))
-    wall = time.perf_counter() - t0
-    return AggregateResult(
-        scenario=scenario,
-        design=dsg,
-        seed=seed,
-        levels_bmajor=levels,
-        in_transit=transit,
-        detail=detail,
-        u_c=u_c,
-        u_a=u_a,
-        route_delays=scenario.transport.delays.copy(),
-        wall_s=wall,
+    return levels.transpose(2, 0, 1), transit.T
+
+
+def _simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
+    """Compiled backend: :func:`swarmsim.aggregate.kernel.run_block` over blocks of steps."""
+    from swarmsim.aggregate import kernel as kmod
+
+    f = scenario.factory
+    n, m, steps, r = kern.n, kern.m, kern.steps, len(streams)
+    x0 = f.x0
+    xi = np.repeat(x0[None, 0::2], r, axis=0)
+    xo = np.repeat(x0[None, 1::2], r, axis=0)
+    d0 = kern.disturbances.get(0)
+    if d0 is not None:
+        xi += d0[0][:, 0]
+        xo += d0[1][:, 0]
+    levels = np.empty((r, steps + 1, 2 * n))
+    levels[:, 0, 0::2] = xi
+    levels[:, 0, 1::2] = xo
+    transit_out = np.zeros((r, steps + 1))
+    ring = np.zeros((r, kern.ring_len, n))
+    transit = np.zeros(r)
+    hist_len = max(kern.hist_len, 1)
+    hist_i = np.zeros((r, hist_len, n))
+    hist_o = np.zeros_like(hist_i)
+    coef = np.zeros((hist_len + 1, n, 2, 2))
+    dn = np.zeros(n, dtype=np.int64)
+    for lag, a, b, c in kern.comp_terms:
+        coef[lag, :, a, b] = c[:, 0]
+    for i, cp in enumerate(kern.compensators):
+        dn[i] = 0 if cp is None else cp.d
+    dist_steps = sorted(kern.disturbances)
+    dist_row = np.full(steps + 2, -1, dtype=np.int64)
+    dist_i = np.zeros((max(1, len(dist_steps)), n))
+    dist_o = np.zeros_like(dist_i)
+    for k, st in enumerate(dist_steps):
+        if st <= steps:
+            dist_row[st] = k
+        dist_i[k] = kern.disturbances[st][0][:, 0]
+        dist_o[k] = kern.disturbances[st][1][:, 0]
+    detail_row = np.full(r, -1, dtype=np.int64)
+    for j, k in enumerate(detail):
+        detail_row[k] = j
+    norm_kind = {"arctan": kmod.NORM_ARCTAN, "tanh": kmod.NORM_TANH, "linear": kmod.NORM_LINEAR}[
+        kern.normalizer
+    ]
+    theta_max = float(kern.theta_max or 1.0)
+    block = max(1, min(steps, DRAW_BLOCK_BYTES // max(1, 4 * m * r)))
+    uni = np.empty((r, block, m), dtype=np.float32)
+    dly = (
+        np.empty((r, block, m), dtype=np.int64)
+        if kern.trip_delays
+        else np.zeros((1, 1, 1), dtype=np.int64)
     )
+    for t in range(0, steps, block):
+        nb = min(block, steps - t)
+        for j, st in enumerate(streams):
+            st["actuator"].random(dtype=np.float32, out=uni[j, :nb])
+            if kern.trip_delays:
+                dly[j, :nb] = st["delay"].integers(kern.low, kern.high + 1, size=(nb, m))
+        kmod.run_block(
+            t, nb, xi, xo, ring, transit, hist_i, hist_o, uni, dly,
+            kern.src, kern.dst, kern.delays, kern.trip_delays, f.h, kern.gain[:, 0], kern.delta[:, 0],
+            kern.dead_zone, norm_kind, theta_max, kern.flow_in[:, 0], kern.flow_out[:, 0],
+            dist_row, dist_i, dist_o, kern.compensated, coef, dn, levels, transit_out,
+            detail_row, u_c, u_a,
+        )  # fmt: skip
+        if progress is not None:
+            progress(nb * r)
+    return levels, transit_out

@@ -1,0 +1,60 @@
+"""``swarmsim design``: the design numbers of a scenario (gamma_m, delta, the network margin)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from swarmsim.cli.common import add_scenario_argument, load
+from swarmsim.theory import design
+
+__all__ = ["format_design", "register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "design",
+        help="show the controller design and its certificate",
+        description="Run the scenario's design procedure and print gamma_m, delta, delta_min and the margin of (47).",
+    )
+    add_scenario_argument(p)
+    p.add_argument("--json", action="store_true", help="print the design block as JSON")
+    p.set_defaults(func=run)
+
+
+def format_design(block: dict, certificates: list[dict], name: str) -> str:
+    """The design block as text for a person."""
+    lines = [
+        f"scenario {name}: law {block['law']}, normalizer {block['normalizer']}, verdict: {block['verdict']}",
+        f"  smallest admissible uniform delta (47): {block['delta_min']:.4f}"
+        f"   (cyclic formula 2*gamma_m: {block['cyclic_formula']:.4f})",
+        f"  margin lambda_min(diag(delta) - B^T Gamma B): {block['margin']:+.6f}",
+        "  PP   gamma_m   d_n   local certificate",
+    ]
+    for i, (g, dn, cert) in enumerate(
+        zip(block["gamma_m"], block["nominal_delay"], certificates, strict=True)
+    ):
+        ok = "holds" if cert.get("holds") else "FAILS"
+        lines.append(f"  {i + 1:>2}   {g:.4f}   {dn:>3}   {ok}")
+    lines.append("  route        delay   gain     delta")
+    for (s, d), dl, gn, de in zip(
+        block["routes"], block["delays"], block["gain"], block["delta"], strict=True
+    ):
+        lines.append(f"  {s!s:>3} -> {d!s:<4}  {dl:>5}   {gn:.3f}   {de:.4f}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load(args.scenario)
+    dsg = design(scenario.factory, scenario.control, scenario.transport.delays)
+    block = dsg.to_dict()
+    certs = dsg.certificates()
+    if args.json:
+        print(
+            json.dumps(
+                {"scenario": scenario.name, "design": block, "certificates": certs}, indent=2
+            )
+        )
+    else:
+        print(format_design(block, certs, scenario.name))
+    return 0

@@ -1,0 +1,67 @@
+"""``swarmsim plot``: stock levels of a results directory, in the style of the paper's Figs. 9-11."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from swarmsim.errors import SwarmsimError
+from swarmsim.io import atomic_path
+
+__all__ = ["levels_from_frame", "register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plot", help="plot the stock levels of a results directory", description=__doc__
+    )
+    p.add_argument(
+        "dir", type=Path, metavar="DIR", help="a results directory written by `swarmsim run`"
+    )
+    p.add_argument("--out", type=Path, help="PNG file (default DIR/levels.png)")
+    p.add_argument(
+        "--replicate", type=int, default=0, help="the realization shown on the left (default 0)"
+    )
+    p.set_defaults(func=run)
+
+
+def levels_from_frame(frame: pd.DataFrame) -> np.ndarray:
+    """The tidy ``trajectories`` frame as an ``(R, T+1, 2N)`` array."""
+    reps = np.sort(frame["replicate"].unique())
+    steps = int(frame["step"].max()) + 1
+    n = int(frame["pp"].max())
+    arr = np.full((len(reps), steps, 2 * n), np.nan)
+    r = np.searchsorted(reps, frame["replicate"].to_numpy())
+    col = 2 * (frame["pp"].to_numpy() - 1) + (frame["buffer"].astype(str).to_numpy() == "output")
+    arr[r, frame["step"].to_numpy(), col] = frame["level"].to_numpy()
+    return arr
+
+
+def run(args: argparse.Namespace) -> int:
+    from swarmsim.plotting import figure_levels
+
+    path = args.dir / "trajectories.parquet"
+    if not path.is_file():
+        raise SwarmsimError(
+            f"{path}: not found; DIR must be a results directory written by `swarmsim run`"
+        )
+    levels = levels_from_frame(pd.read_parquet(path))
+    if not 0 <= args.replicate < levels.shape[0]:
+        raise SwarmsimError(
+            f"--replicate = {args.replicate}: {path} has replicates 0..{levels.shape[0] - 1}"
+        )
+    title = ""
+    summary = args.dir / "summary.json"
+    if summary.is_file():
+        s = json.loads(summary.read_text())
+        title = f"{s.get('scenario', '')}: {s.get('model', '')} model, {s.get('design', {}).get('law', '')}"
+    fig = figure_levels(levels, replicate=args.replicate, title=title)
+    out = args.out or args.dir / "levels.png"
+    with atomic_path(out, ".png.tmp") as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    print(out)
+    return 0

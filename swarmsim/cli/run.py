@@ -1,0 +1,164 @@
+"""``swarmsim run``: simulate a scenario and write its results directory."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import time
+from pathlib import Path
+
+from swarmsim.cli.common import add_scenario_argument, load, progress_bar, staged_directory
+from swarmsim.errors import SwarmsimError
+from swarmsim.io import write_json, write_parquet, write_text
+
+__all__ = ["register", "run"]
+
+MODELS = ("aggregate", "vehicle")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="simulate a scenario (aggregate model or vehicle level)",
+        description="Simulate SCENARIO and write trajectories.parquet, summary.json and more into --out.",
+    )
+    add_scenario_argument(p)
+    p.add_argument(
+        "--model",
+        choices=MODELS,
+        default="aggregate",
+        help="aggregate model (default) or vehicle level",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("aggregate", "physical"),
+        help="vehicle level only: overrides [vehicles] mode",
+    )
+    p.add_argument(
+        "--fleet",
+        type=int,
+        help="vehicle level only: number of vehicles (overrides [vehicles] fleet)",
+    )
+    p.add_argument(
+        "--replicates", "-R", type=int, default=1, help="independent replicates (default 1)"
+    )
+    p.add_argument("--seed", type=int, help="root seed (default: the scenario's seed)")
+    p.add_argument("--steps", type=int, help="control steps T (default: the scenario's steps)")
+    p.add_argument("--out", type=Path, help="results directory (default results/<scenario name>)")
+    p.add_argument(
+        "--detail",
+        type=int,
+        nargs="*",
+        default=[0],
+        help="replicates whose route signals (and vehicle positions) are kept (default 0)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="vehicle level: processes over replicates (default 1)",
+    )
+    p.add_argument(
+        "--rerun",
+        type=Path,
+        metavar="FILE.rrd",
+        help="also write a rerun recording of one replicate",
+    )
+    p.add_argument(
+        "--replicate", type=int, default=0, help="the replicate recorded with --rerun (default 0)"
+    )
+    p.add_argument("--spawn", action="store_true", help="with --rerun: open the rerun viewer")
+    p.add_argument(
+        "--quiet", "-q", action="store_true", help="no progress bar, no report on stdout"
+    )
+    p.set_defaults(func=run)
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.replicates < 1:
+        raise SwarmsimError(f"--replicates = {args.replicates}: must be >= 1")
+    if args.steps is not None and args.steps < 1:
+        raise SwarmsimError(f"--steps = {args.steps}: must be >= 1")
+    if args.model == "aggregate" and (args.mode or args.fleet is not None):
+        raise SwarmsimError("--mode and --fleet apply to --model vehicle only")
+    if args.rerun is not None and not 0 <= args.replicate < args.replicates:
+        raise SwarmsimError(f"--replicate = {args.replicate}: must be in 0..{args.replicates - 1}")
+
+
+def simulate(args: argparse.Namespace, scenario, update):
+    """Run the chosen model; returns its result object."""
+    steps = scenario.steps if args.steps is None else args.steps
+    seed = scenario.seed if args.seed is None else args.seed
+    detail = sorted(set(args.detail) | ({args.replicate} if args.rerun else set()))
+    if args.model == "aggregate":
+        from swarmsim.aggregate import simulate_aggregate
+
+        return simulate_aggregate(
+            scenario, args.replicates, seed, steps, detail=detail, progress=update
+        )
+    from swarmsim.vehicles import simulate_vehicles
+
+    return simulate_vehicles(
+        scenario,
+        replicates=args.replicates,
+        seed=seed,
+        steps=steps,
+        mode=args.mode,
+        fleet=args.fleet,
+        detail=tuple(detail),
+        workers=args.workers,
+        progress=update,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    _check(args)
+    scenario = load(args.scenario)
+    steps = scenario.steps if args.steps is None else args.steps
+    seed = scenario.seed if args.seed is None else args.seed
+    out = args.out or Path("results") / scenario.name
+    t0 = time.perf_counter()
+    with progress_bar(
+        args.replicates * steps, f"{scenario.name} ({args.model})", args.quiet
+    ) as update:
+        result = simulate(args, scenario, update)
+    wall = time.perf_counter() - t0
+    summary = {
+        "scenario": scenario.name,
+        "source": scenario.source,
+        "model": result.model,
+        "replicates": args.replicates,
+        "seed": seed,
+        "steps": steps,
+        "wall_s": wall,
+        "design": result.design.to_dict(),
+        **result.summary(),
+    }
+    with staged_directory(out) as stage:
+        for name, frame in result.tables().items():
+            write_parquet(frame, stage / f"{name}.parquet")
+        if scenario.path is not None:
+            shutil.copyfile(scenario.path, stage / "scenario.toml")
+        else:
+            write_text(
+                f"# scenario {scenario.name} from {scenario.source}\n", stage / "scenario.toml"
+            )
+        write_json(summary, stage / "summary.json")
+    if args.rerun is not None:
+        from swarmsim.recording import record_directory
+
+        record_directory(out, args.rerun, replicate=args.replicate, spawn=args.spawn)
+    if not args.quiet:
+        print(_report(summary, out))
+    return 0
+
+
+def _report(summary: dict, out: Path) -> str:
+    d = summary["design"]
+    gm = d["gamma_m"]
+    lines = [
+        f"{summary['scenario']}: {summary['model']} model, {summary['replicates']} replicate(s) x {summary['steps']} steps, seed {summary['seed']}, {summary['wall_s']:.2f} s",
+        f"  design {d['law']}: gamma_m {min(gm):.4f}..{max(gm):.4f}, delta {min(d['delta']):.4f}, delta_min {d['delta_min']:.4f}, margin {d['margin']:+.4f} ({d['verdict']})",
+        f"  results in {out}/ (trajectories.parquet, summary.json)",
+    ]
+    return "\n".join(lines)
