@@ -1,0 +1,39 @@
+"""All proposition checks of one scenario, as one :class:`CheckReport`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis.checks.design_checks import local_check, network_check, osp_check, prop8_check
+from analysis.checks.drift_checks import RANDOM_STATES, drift_checks
+from analysis.checks.montecarlo import MC_REPLICATES, Simulator, montecarlo_check
+from analysis.checks.result import CheckReport
+from swarmsim.scenario.model import Scenario
+from swarmsim.theory.design import design as run_design
+
+__all__ = ["run_checks"]
+
+
+def run_checks(
+    scenario: Scenario,
+    *,
+    seed: int = 0,
+    random_states: int = RANDOM_STATES,
+    montecarlo: bool = True,
+    mc_replicates: int = MC_REPLICATES,
+    simulator: Simulator | None = None,
+) -> CheckReport:
+    """Run every check on ``scenario``'s design: OSP (46), the network condition (47), the local
+    certificates (Procedure 1 KYP, Prop. 8), the drift of Props. 6/7/9 at visited, random and
+    adversarial states, and the exact drift against the vehicle level's Monte Carlo estimate."""
+    dsg = run_design(scenario.factory, scenario.control, scenario.transport.delays)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(46,)))
+    results = [osp_check(dsg, rng=rng), network_check(dsg), local_check(dsg), prop8_check(dsg)]
+    results += drift_checks(scenario, dsg, seed=seed, random_states=random_states)
+    if montecarlo:
+        results.append(
+            montecarlo_check(
+                scenario, dsg, simulator=simulator, replicates=mc_replicates, seed=seed
+            )
+        )
+    return CheckReport(scenario.name, tuple(results), dsg.to_dict())

@@ -1,0 +1,75 @@
+"""``swarmsim check``: the proposition checks of a scenario's design (analysis.checks).
+
+Exit status: 0 when every check that applies holds, 1 when any is violated, 2 for a usage or
+scenario error. Checks that do not apply are listed with the reason and never count as passed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from swarmsim.cli.common import add_scenario_argument, load
+from swarmsim.errors import SwarmsimError
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "check",
+        help="check Props. 4-9 on a scenario's design (exit 0 holds, 1 violated, 2 error)",
+        description=(
+            "Check OSP (46), the network condition (47), the local certificates (Procedure 1, "
+            "Prop. 8), the drift of Props. 6/7/9 at visited, random and adversarial states, and "
+            "the exact drift against a Monte Carlo estimate of the vehicle level. Exit status 0 "
+            "when every applicable check holds, 1 when any is violated, 2 on a usage or scenario error."
+        ),
+    )
+    add_scenario_argument(p)
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the random and simulated states (default 0)"
+    )
+    p.add_argument(
+        "--random-states",
+        type=int,
+        default=10_000,
+        metavar="K",
+        help="random states per drift check (default 10000)",
+    )
+    p.add_argument(
+        "--mc-replicates",
+        type=int,
+        default=2000,
+        metavar="R",
+        help="vehicle-level replicates per Monte Carlo state (default 2000)",
+    )
+    p.add_argument(
+        "--no-montecarlo",
+        action="store_true",
+        help="skip the Monte Carlo comparison with the vehicle level",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.checks import run_checks  # only the CLI imports the analysis layer
+
+    if args.random_states < 1:
+        raise SwarmsimError(f"--random-states = {args.random_states}: must be >= 1")
+    if args.mc_replicates < 2:
+        raise SwarmsimError(f"--mc-replicates = {args.mc_replicates}: must be >= 2")
+    scenario = load(args.scenario)
+    report = run_checks(
+        scenario,
+        seed=args.seed,
+        random_states=args.random_states,
+        montecarlo=not args.no_montecarlo,
+        mc_replicates=args.mc_replicates,
+    )
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(report.text())
+    return report.exit_status
