@@ -1,0 +1,299 @@
+"""``mode = "physical"``: what a real floor does with the same guidance.
+
+* **Buffers** are ``simpy.Container`` s (capacity per buffer, unbounded by default); stock
+  never goes negative. Production moves ``p = h (x_I - x_O)`` from the current levels (a
+  convex combination, so it cannot empty a buffer below zero), cut where the receiving
+  buffer is full. Exogenous outflows and negative disturbances take at most what is there,
+  inflows and positive disturbances at most what fits; the part refused is counted.
+* **Fleet**: V vehicles shared by all routes, placed round-robin on the routes' source PPs.
+  An idle vehicle is parked at a PP (in that PP's FIFO queue) and serves any route that
+  picks up there: a ``+1`` of a route out of the PP (picks at its ``O``) or a ``-1`` of a
+  route into it (picks at its ``I``).
+* **Dispatch**: when route ``e``'s draw fires, the pick-up buffer must hold a whole unit, else
+  the dispatch is *lost (empty)*; a vehicle must be parked at the pick-up PP, else it is *lost
+  (no vehicle)*. A served ``+1`` carries a unit ``O^s -> I^d``; a ``-1`` is a real reverse trip
+  ``I^d -> O^s``. A vehicle that finds its drop buffer full waits there (``blocked``) until
+  production makes room.
+* **Next route**: a vehicle that has dropped at PP ``k`` parks at ``k`` when the pick-up
+  demand there, ``D_k = sum of u_c > 0 of k's outbound routes + sum of -u_c > 0 of its
+  inbound routes`` (the expected dispatches per step from ``k``), exceeds the vehicles already
+  parked at ``k``; otherwise it returns empty along the route it came by and parks at the
+  other end. Empty trips take the route's transit time.
+* **Breakdowns** (optional): failures in calendar time, exponential with mean ``mtbf`` steps;
+  repairs exponential with mean ``mttr``. A vehicle that fails en route stops where it is
+  (its load stays on board) and resumes after repair; one waiting at a full buffer fails
+  once it has dropped.
+* The compensators of ``procedure2`` see the dispatches that were served, booked as in (34)
+  (a reverse trip as ``-1``), although a reverse trip's timing differs from (34).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from functools import partial
+
+import simpy
+
+from swarmsim.vehicles.floor import (
+    BLOCKED,
+    BROKEN,
+    EMPTY,
+    IDLE,
+    LOADED,
+    S_EMPTY,
+    S_LOADED,
+    Floor,
+    VehicleBase,
+)
+
+__all__ = ["PhysicalFloor"]
+
+#: Below this amount (units of material) a production or flow step is skipped
+#: (``simpy.Container`` rejects amounts <= 0).
+EPS = 1e-15
+BLOCK = 1024
+_BREAK = object()
+
+
+class _Draws:
+    """Exponential draws with a given mean, taken from a generator in blocks."""
+
+    def __init__(self, rng, mean: float) -> None:
+        self.rng, self.mean = rng, mean
+        self.buf: list[float] = []
+
+    def __call__(self) -> float:
+        if not self.buf:
+            self.buf = (self.rng.exponential(self.mean, BLOCK)).tolist()
+            self.buf.reverse()
+        return self.buf.pop()
+
+
+class _Vehicle(VehicleBase):
+    __slots__ = ("next_fail", "token")
+
+    def __init__(self, floor: PhysicalFloor, vid: int, at: int) -> None:
+        super().__init__(floor, vid, at)
+        self.token = 0
+        self.next_fail = floor.draw_fail() if floor.bd else math.inf
+        floor.env.process(self._run())
+
+    # ------------------------------------------------------------------ motion
+    def _travel(self, a_pp: int, b_pp: int, dur: float, state: int, route: int):
+        """Drive from PP ``a_pp`` to ``b_pp`` in ``dur`` steps, breaking down on the way if due."""
+        fl = self.floor
+        env = fl.env
+        ax, ay = fl.pos[a_pp]
+        bx, by = fl.pos[b_pp]
+        now = env.now
+        self.set_state(state, now, ax, ay, bx, by, route)
+        if self.next_fail >= now + dur:
+            if dur > 0:
+                yield env.timeout(dur)
+            return
+        remaining = dur
+        cx, cy = ax, ay
+        while self.next_fail < env.now + remaining:
+            dt = max(0.0, self.next_fail - env.now)
+            if dt > 0:
+                yield env.timeout(dt)
+            frac = dt / remaining if remaining > 0 else 1.0
+            px, py = cx + (bx - cx) * frac, cy + (by - cy) * frac
+            remaining -= dt
+            self.bx, self.by = px, py  # the segment that ends here ended at the failure point
+            yield from self._repair(px, py, route)
+            self.set_state(state, env.now, px, py, bx, by, route)
+            cx, cy = px, py
+        if remaining > 0:
+            yield env.timeout(remaining)
+
+    def _repair(self, x: float, y: float, route: int):
+        fl = self.floor
+        env = fl.env
+        self.set_state(BROKEN, env.now, x, y, x, y, route)
+        if fl.detailed:
+            fl.events.append((env.now, "breakdown", f"vehicle {self.id}"))
+        yield env.timeout(fl.draw_repair())
+        self.next_fail = env.now + fl.draw_fail()
+        if fl.detailed:
+            fl.events.append((env.now, "repair", f"vehicle {self.id}"))
+
+    def _run(self):
+        fl = self.floor
+        env = fl.env
+        cont = fl.cont
+        while True:
+            order = yield self.wake
+            self.wake = env.event()
+            if order is _BREAK:
+                x, y = fl.pos[self.at]
+                yield from self._repair(x, y, 0)
+                fl.park(self, self.at)
+                continue
+            e, a, dur, row, origin, dest, drop_row = order
+            yield from self._travel(origin, dest, dur, S_LOADED, e + 1)
+            put = cont[drop_row].put(1)
+            if not put.triggered:  # drop buffer full: wait for room
+                x, y = fl.pos[dest]
+                self.set_state(BLOCKED, env.now, x, y, x, y, e + 1)
+                yield put
+            fl.carried -= 1
+            row[7] = env.now
+            self.at = dest
+            if env.now >= self.next_fail:  # failed while waiting at the full buffer
+                x, y = fl.pos[dest]
+                yield from self._repair(x, y, 0)
+            if fl.wants_vehicle(dest):
+                fl.park(self, dest)
+                continue
+            back = fl.transit.trip(e)
+            empty = [self.id, e + 1, dest + 1, origin + 1, -a, EMPTY, env.now, math.nan, ""]
+            fl.trips.append(empty)
+            yield from self._travel(dest, origin, back, S_EMPTY, e + 1)
+            empty[7] = env.now
+            fl.park(self, origin)
+
+
+class PhysicalFloor(Floor):
+    """See the module docstring."""
+
+    def start_fleet(self) -> None:
+        cfg = self.config
+        env = self.env
+        cap = []
+        for i in range(self.n):
+            cap.extend([float(cfg.capacity_input[i]), float(cfg.capacity_output[i])])
+        self.cap = cap
+        self.cont = [simpy.Container(env, capacity=c, init=x) for c, x in zip(cap, self.x0, strict=True)]
+        self.bd = cfg.breakdowns is not None
+        if self.bd:
+            self.draw_fail = _Draws(self.rng["breakdown"], cfg.breakdowns.mtbf)
+            self.draw_repair = _Draws(self.rng["breakdown"], cfg.breakdowns.mttr)
+        self.pools: list[deque] = [deque() for _ in range(self.n)]
+        self.shortfall = {"outflow": 0.0, "inflow": 0.0, "disturbance": 0.0}
+        fleet = cfg.fleet if cfg.fleet is not None else int(sum(int(v) + 1 for v in self.transit_sizes()))
+        self.vehicles = []
+        for vid in range(fleet):
+            home = self.src[vid % self.m]
+            v = _Vehicle(self, vid, home)
+            self.vehicles.append(v)
+            self.park(v, home)
+
+    def transit_sizes(self):
+        """Per route, the largest transit (steps) for the automatic fleet size."""
+        ms = self.transit.max_steps
+        if ms is not None:
+            return ms
+        return [math.ceil(v) for v in self.transit._dist_list]
+
+    # ------------------------------------------------------------------ buffers
+    def level(self, row: int) -> float:
+        return self.cont[row].level
+
+    def snapshot(self) -> list[float]:
+        return [c.level for c in self.cont]
+
+    def _add(self, row: int, amount: float) -> float:
+        """Put or take up to ``amount`` at ``row``; return what was applied."""
+        c = self.cont[row]
+        if amount > 0:
+            if c.put_queue:  # a vehicle waits to drop here: it is first in line
+                return 0.0
+            amount = min(amount, self.cap[row] - c.level)
+            if amount > EPS:
+                c.put(amount)
+                return amount
+        elif amount < 0:
+            amount = -min(-amount, c.level)
+            if amount < -EPS:
+                c.get(-amount)
+                return amount
+        return 0.0
+
+    def disturb(self, row: int, amount: float) -> float:
+        applied = self._add(row, amount)
+        self.shortfall["disturbance"] += abs(amount - applied)
+        return applied
+
+    def produce(self, i: int, xi: float, xo: float) -> None:
+        rin, rout = 2 * i, 2 * i + 1
+        p = self.h[i] * (xi - xo)
+        cont, cap = self.cont, self.cap
+        # Material only enters a buffer nobody waits at: a vehicle blocked at a full buffer
+        # is first in line (``simpy.Container`` serves its puts in order), so production
+        # into that buffer waits too.
+        if p > 0:
+            p = min(p, cap[rout] - xo)
+            if p > EPS and not cont[rout].put_queue:
+                cont[rin].get(p)
+                cont[rout].put(p)
+        elif p < 0:
+            q = min(-p, cap[rin] - xi)
+            if q > EPS and not cont[rin].put_queue:
+                cont[rout].get(q)
+                cont[rin].put(q)
+        flow = self.flow
+        for row in (rin, rout):
+            r = flow[row]
+            if r:
+                got = self._add(row, r)
+                self.external += got
+                if got != r:
+                    self.shortfall["inflow" if r > 0 else "outflow"] += abs(r - got)
+
+    # ------------------------------------------------------------------ fleet
+    def park(self, v: _Vehicle, k: int) -> None:
+        """Vehicle ``v`` waits idle at PP ``k`` for a dispatch (or a failure)."""
+        env = self.env
+        now = env.now
+        x, y = self.pos[k]
+        v.at = k
+        v.set_state(IDLE, now, x, y, x, y, 0)
+        self.pools[k].append(v)
+        if self.bd:
+            v.token += 1
+            tm = env.timeout(max(0.0, v.next_fail - now))
+            tm.callbacks.append(partial(self._idle_failure, v, v.token))
+
+    def _idle_failure(self, v: _Vehicle, token: int, _event) -> None:
+        if v.token != token:  # dispatched since this timer was set
+            return
+        v.token += 1
+        self.pools[v.at].remove(v)
+        v.wake.succeed(_BREAK)
+
+    def wants_vehicle(self, k: int) -> bool:
+        """True when PP ``k``'s pick-up demand exceeds the vehicles parked there."""
+        uc = self.uc
+        demand = 0.0
+        for e in self.out_routes[k]:
+            if uc[e] > 0:
+                demand += uc[e]
+        for e in self.in_routes[k]:
+            if uc[e] < 0:
+                demand -= uc[e]
+        return len(self.pools[k]) < demand
+
+    def dispatch(self, e: int, a: int) -> None:
+        s, d = self.src[e], self.dst[e]
+        if a > 0:
+            pick_pp, pick_row, drop_pp, drop_row = s, 2 * s + 1, d, 2 * d
+        else:
+            pick_pp, pick_row, drop_pp, drop_row = d, 2 * d, s, 2 * s + 1
+        c = self.cont[pick_row]
+        if c.level < 1.0:
+            self.lost(e, a, pick_pp, drop_pp, "empty")
+            return
+        pool = self.pools[pick_pp]
+        if not pool:
+            self.lost(e, a, pick_pp, drop_pp, "no_vehicle")
+            return
+        v = pool.popleft()
+        v.token += 1
+        c.get(1)
+        self.carried += 1
+        self.net_dispatched(e, a)
+        row = [v.id, e + 1, pick_pp + 1, drop_pp + 1, a, LOADED, self.env.now, math.nan, ""]
+        self.trips.append(row)
+        v.wake.succeed((e, a, self.transit.trip(e), row, pick_pp, drop_pp, drop_row))

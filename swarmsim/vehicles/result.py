@@ -1,0 +1,214 @@
+"""The result of a vehicle-level run: arrays, tidy tables and the summary figures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from swarmsim.scenario.model import Scenario
+from swarmsim.theory.design import Design
+from swarmsim.vehicles.config import VehicleConfig
+from swarmsim.vehicles.floor import KINDS, STATES
+from swarmsim.vehicles.positions import sample_positions
+from swarmsim.vehicles.replicate import REASONS, ReplicateRun
+
+__all__ = ["VehicleResult"]
+
+_BUSY = ("loaded", "virtual", "empty", "blocked")
+
+
+@dataclass(eq=False)
+class VehicleResult:
+    """Result of :func:`swarmsim.vehicles.simulate_vehicles`.
+
+    Attributes
+    ----------
+    levels:
+        ``(R, T+1, 2N)`` stock levels at every control step (units of material).
+    in_transit:
+        ``(R, T+1)`` units on vehicles at every control step (a virtual -1 counts -1).
+    external:
+        ``(R, T+1)`` cumulative exogenous flows and disturbances actually applied up to
+        ``x(t)`` (in physical mode a buffer bound may refuse part of them).
+    runs:
+        The per-replicate records (trips, counts, detail).
+    """
+
+    scenario: Scenario
+    config: VehicleConfig
+    design: Design
+    seed: int
+    steps: int
+    levels: np.ndarray
+    in_transit: np.ndarray
+    external: np.ndarray
+    runs: list[ReplicateRun]
+    fleet_requested: int | None = None
+    wall_s: float = 0.0
+    model: str = "vehicle"
+
+    @property
+    def replicates(self) -> int:
+        return int(self.levels.shape[0])
+
+    @property
+    def mode(self) -> str:
+        return self.config.mode
+
+    def ledger_error(self) -> np.ndarray:
+        """``(R, T+1)``: buffers + on vehicles - (initial + applied flows and disturbances)."""
+        total = self.levels.sum(axis=2) + self.in_transit
+        return total - (self.scenario.factory.x0.sum() + self.external)
+
+    # ------------------------------------------------------------------ tables
+    def trajectories(self) -> pd.DataFrame:
+        """``replicate, step, pp, buffer, level`` (as the aggregate model writes it)."""
+        r, t1, nb = self.levels.shape
+        return pd.DataFrame(
+            {
+                "replicate": np.repeat(np.arange(r, dtype=np.int32), t1 * nb),
+                "step": np.tile(np.repeat(np.arange(t1, dtype=np.int32), nb), r),
+                "pp": np.tile(np.repeat(np.arange(1, nb // 2 + 1, dtype=np.int32), 2), r * t1),
+                "buffer": pd.Categorical.from_codes(np.tile(np.arange(nb) % 2, r * t1), ["input", "output"]),
+                "level": self.levels.reshape(-1),
+            }
+        )
+
+    def trips(self) -> pd.DataFrame:
+        """One row per trip and per lost dispatch (see docs/architecture.md)."""
+        parts = []
+        for run in self.runs:
+            tr = run.trips
+            n = len(tr["kind"])
+            parts.append(
+                pd.DataFrame(
+                    {
+                        "replicate": np.full(n, run.replicate, dtype=np.int32),
+                        "vehicle": tr["vehicle"],
+                        "route": tr["route"],
+                        "origin": tr["origin"],
+                        "destination": tr["destination"],
+                        "direction": tr["direction"],
+                        "kind": pd.Categorical.from_codes(tr["kind"], list(KINDS)),
+                        "depart": tr["depart"],
+                        "arrive": tr["arrive"],
+                        "reason": pd.Categorical.from_codes(tr["reason"], list(REASONS)),
+                    }
+                )
+            )
+        return pd.concat(parts, ignore_index=True)
+
+    def _detailed(self) -> list[ReplicateRun]:
+        return [r for r in self.runs if r.detail is not None]
+
+    def routes(self) -> pd.DataFrame:
+        """Detailed replicates: ``replicate, step, route, u_c, u_a, draw`` (``u_a``: net units
+        dispatched, loaded minus virtual / reverse; ``draw``: the actuator's draw)."""
+        parts = []
+        for run in self._detailed():
+            uc = run.detail["u_c"]
+            t, m = uc.shape
+            parts.append(
+                pd.DataFrame(
+                    {
+                        "replicate": np.full(t * m, run.replicate, dtype=np.int32),
+                        "step": np.repeat(np.arange(t, dtype=np.int32), m),
+                        "route": np.tile(np.arange(1, m + 1, dtype=np.int32), t),
+                        "u_c": uc.ravel(),
+                        "u_a": run.detail["u_a"].ravel(),
+                        "draw": run.detail["draw"].ravel(),
+                    }
+                )
+            )
+        return pd.concat(parts, ignore_index=True) if parts else _empty_routes()
+
+    def positions(self) -> pd.DataFrame:
+        """Detailed replicates: vehicle positions every ``position_interval`` steps."""
+        parts = []
+        times = np.arange(0.0, self.steps + 1e-9, self.config.position_interval)
+        for run in self._detailed():
+            frame = sample_positions(run.detail["segments"], times)
+            frame.insert(0, "replicate", np.full(len(frame), run.replicate, dtype=np.int32))
+            parts.append(frame)
+        if parts:
+            return pd.concat(parts, ignore_index=True)
+        return sample_positions([], times).assign(replicate=np.int32(0))
+
+    def events(self) -> pd.DataFrame:
+        """Detailed replicates: disturbances, breakdowns, repairs and lost dispatches."""
+        rows = [(run.replicate, t, k, txt) for run in self._detailed() for t, k, txt in run.detail["events"]]
+        frame = pd.DataFrame(rows, columns=["replicate", "time", "kind", "text"])
+        frame["replicate"] = frame["replicate"].astype(np.int32)
+        frame["time"] = frame["time"].astype(np.float64)
+        return frame
+
+    def tables(self) -> dict[str, pd.DataFrame]:
+        return {
+            "trajectories": self.trajectories(),
+            "trips": self.trips(),
+            "positions": self.positions(),
+            "routes": self.routes(),
+            "events": self.events(),
+        }
+
+    # ------------------------------------------------------------------ summary
+    def summary(self) -> dict:
+        """JSON-ready figures of the run (means per replicate unless said otherwise)."""
+        r, t = self.replicates, self.steps
+        counts = {k: int(sum(run.counts[k] for run in self.runs)) for k in self.runs[0].counts}
+        fleet = self.runs[0].fleet
+        st = {s: float(sum(run.state_time[s] for run in self.runs)) for s in STATES}
+        fleet_time = fleet * t * r
+        busy = sum(st[s] for s in _BUSY)
+        kinds = np.concatenate([run.trips["kind"] for run in self.runs])
+        dep = np.concatenate([run.trips["depart"] for run in self.runs])
+        arr = np.concatenate([run.trips["arrive"] for run in self.runs])
+        carrying = (kinds == KINDS.index("loaded")) | (kinds == KINDS.index("virtual"))
+        done = carrying & np.isfinite(arr)
+        transit = arr[done] - dep[done]
+        lost = counts["lost_empty"] + counts["lost_no_vehicle"]
+        moved = np.count_nonzero(carrying)
+        shortfall = {k: float(sum(run.shortfall.get(k, 0.0) for run in self.runs)) for k in ("outflow", "inflow", "disturbance")}
+        err = np.abs(self.ledger_error()).max()
+        return {
+            "mode": self.mode,
+            "fleet": int(fleet),
+            "fleet_requested": self.fleet_requested,
+            "vehicles_config": self.config.to_dict(),
+            "ignored_in_aggregate_mode": self.config.ignored_in_aggregate(),
+            "dispatch_fired": counts["fired"],
+            "dispatched": counts["dispatched"],
+            "lost_dispatches": lost,
+            "lost_empty": counts["lost_empty"],
+            "lost_no_vehicle": counts["lost_no_vehicle"],
+            "service_ratio": float(counts["dispatched"] / counts["fired"]) if counts["fired"] else None,
+            "transport_rate": float(moved / (r * t)),
+            "requested_rate": float(counts["fired"] / (r * t)),
+            "trips_loaded": int(np.count_nonzero(kinds == KINDS.index("loaded"))),
+            "trips_virtual": int(np.count_nonzero(kinds == KINDS.index("virtual"))),
+            "trips_empty": int(np.count_nonzero(kinds == KINDS.index("empty"))),
+            "utilisation": float(busy / fleet_time) if fleet_time else None,
+            "state_fractions": {s: float(v / fleet_time) if fleet_time else None for s, v in st.items()},
+            "mean_transit": float(transit.mean()) if transit.size else None,
+            "p95_transit": float(np.percentile(transit, 95)) if transit.size else None,
+            "refused": shortfall,
+            "negative_stock_min": float(min(0.0, self.levels.min())),
+            "ledger_max_error": float(err),
+            "des_events": int(sum(run.des_events for run in self.runs)),
+            "wall_s_simulation": self.wall_s,
+        }
+
+
+def _empty_routes() -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "replicate": np.array([], dtype=np.int32),
+            "step": np.array([], dtype=np.int32),
+            "route": np.array([], dtype=np.int32),
+            "u_c": np.array([], dtype=float),
+            "u_a": np.array([], dtype=float),
+            "draw": np.array([], dtype=float),
+        }
+    )

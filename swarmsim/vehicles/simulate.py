@@ -1,0 +1,130 @@
+"""Run R replicates of the vehicle level, in this process or in a process pool."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from swarmsim.rng import replicate_streams
+from swarmsim.scenario.model import Scenario
+from swarmsim.theory.design import Design, design
+from swarmsim.vehicles.config import VehicleConfig
+from swarmsim.vehicles.replicate import STREAMS, ReplicateRun, run_replicate
+from swarmsim.vehicles.result import VehicleResult
+
+__all__ = ["simulate_vehicles"]
+
+#: Chunks per worker: small enough to balance the load, large enough to amortize pickling.
+CHUNKS_PER_WORKER = 4
+
+
+def _run_chunk(
+    scenario: Scenario,
+    config: VehicleConfig,
+    dsg: Design,
+    seed: int,
+    steps: int,
+    first: int,
+    count: int,
+    detail: frozenset[int],
+    delay_offset: int,
+    progress: Callable[[int], None] | None = None,
+) -> list[ReplicateRun]:
+    streams = replicate_streams(seed, count, STREAMS, first=first)
+    out = []
+    for k, st in enumerate(streams):
+        r = first + k
+        out.append(run_replicate(scenario, config, dsg, steps, r, st, r in detail, delay_offset))
+        if progress is not None:
+            progress(steps)
+    return out
+
+
+def simulate_vehicles(
+    scenario: Scenario,
+    replicates: int = 1,
+    seed: int | None = None,
+    steps: int | None = None,
+    config: VehicleConfig | None = None,
+    mode: str | None = None,
+    fleet: int | None = None,
+    detail: Sequence[int] = (0,),
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+    *,
+    _delay_offset: int = 0,
+) -> VehicleResult:
+    """Simulate ``replicates`` independent realizations of the vehicle level.
+
+    Parameters
+    ----------
+    scenario:
+        The scenario; its ``[vehicles]`` table is validated unless ``config`` is given.
+    replicates, seed, steps:
+        R, the root seed (default the scenario's) and T (default the scenario's). Replicate
+        ``r`` uses child ``r`` of ``SeedSequence(seed)`` with the streams ``actuator``,
+        ``transit``, ``fleet`` and ``breakdown``, so its result depends neither on R nor on
+        ``workers``.
+    config, mode, fleet:
+        The vehicle configuration, and overrides of its mode and fleet size.
+    detail:
+        Replicates for which routes, positions and events are kept.
+    workers:
+        Processes; ``> 1`` runs chunks of replicates in a ``ProcessPoolExecutor``.
+    progress:
+        Called with the number of replicate-steps done since the last call.
+    _delay_offset:
+        Test hook, not for use: add this many steps to every transit, so that a test can
+        show that the equivalence check notices a delay one step off.
+    """
+    seed = scenario.seed if seed is None else int(seed)
+    steps = scenario.steps if steps is None else int(steps)
+    if steps < 1:
+        raise ValueError(f"steps = {steps!r} must be >= 1")
+    if replicates < 1:
+        raise ValueError(f"replicates = {replicates!r} must be >= 1")
+    if config is None:
+        config = VehicleConfig.from_table(scenario.vehicles, source=scenario.source, factory=scenario.factory)
+    config = config.with_overrides(mode=mode, fleet=fleet)
+    requested = config.fleet
+    dsg = design(scenario.factory, scenario.control, scenario.transport.delays)
+    detail_set = frozenset(int(k) for k in detail if 0 <= int(k) < replicates)
+    t0 = time.perf_counter()
+    workers = max(1, min(int(workers), replicates))
+    if workers == 1:
+        runs = _run_chunk(scenario, config, dsg, seed, steps, 0, replicates, detail_set, _delay_offset, progress)
+    else:
+        size = max(1, math.ceil(replicates / (workers * CHUNKS_PER_WORKER)))
+        starts = list(range(0, replicates, size))
+        runs = []
+        with ProcessPoolExecutor(workers) as pool:
+            futures = [
+                pool.submit(
+                    _run_chunk, scenario, config, dsg, seed, steps, a, min(size, replicates - a),
+                    detail_set, _delay_offset,
+                )
+                for a in starts
+            ]
+            for fut in futures:
+                chunk = fut.result()
+                runs.extend(chunk)
+                if progress is not None:
+                    progress(len(chunk) * steps)
+    wall = time.perf_counter() - t0
+    return VehicleResult(
+        scenario=scenario,
+        config=config,
+        design=dsg,
+        seed=seed,
+        steps=steps,
+        levels=np.stack([r.levels for r in runs]),
+        in_transit=np.stack([r.in_transit for r in runs]),
+        external=np.stack([r.external for r in runs]),
+        runs=runs,
+        fleet_requested=requested if config.mode == "aggregate" else None,
+        wall_s=wall,
+    )
