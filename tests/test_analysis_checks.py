@@ -1,0 +1,231 @@
+"""Proposition checks: they hold on the paper's designs and fail where a bound is broken."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from analysis.checks import (
+    HOLDS,
+    NOT_APPLICABLE,
+    VIOLATED,
+    CheckResult,
+    applicability,
+    drift_checks,
+    local_check,
+    montecarlo_check,
+    network_check,
+    osp_check,
+    prop8_check,
+)
+from analysis.checks.plant import route_plant
+from swarmsim.aggregate import simulate_aggregate
+from swarmsim.cli.main import main
+from swarmsim.scenario import load_scenario
+from swarmsim.theory import design
+from swarmsim.theory.drift import drift_compensated
+
+COUNTER = "scenarios/counterexamples"
+
+
+def dsg(name: str):
+    sc = load_scenario(name)
+    return sc, design(sc.factory, sc.control, sc.transport.delays)
+
+
+def test_result_rejects_unknown_verdict_and_serializes():
+    with pytest.raises(ValueError, match="passed"):
+        CheckResult("x", "P", "passed", "r")
+    r = CheckResult(
+        "x", "P", VIOLATED, "r", -1.0, certificate={"v": np.float64(2.0), "a": np.arange(2)}
+    )
+    assert json.loads(json.dumps(r.to_dict()))["certificate"] == {"v": 2.0, "a": [0, 1]}
+    assert r.to_pandas().loc[0, "verdict"] == VIOLATED
+
+
+def test_osp_holds_at_the_dead_zone_and_fails_above_it():
+    _, d = dsg("paper/case-1")
+    ok = osp_check(d)
+    assert ok.verdict == HOLDS and ok.margin >= 0
+    # An index above the dead zone: just outside it u_c y_c < delta' |u_c|.
+    bad = osp_check(d, index=2 * d.delta)
+    assert bad.verdict == VIOLATED
+    y = bad.violating_state["y_c"]
+    assert d.delta[0] <= abs(y) < 2 * d.delta[0]
+    assert bad.violating_state["value"] < 0
+
+
+def test_osp_sampling_catches_a_wrong_actuator():
+    _, d = dsg("paper/case-1")
+
+    def fires_half_the_time(u_c, uniforms):  # ignores |u_c|: not the actuator (8)
+        return np.sign(u_c) * (uniforms < 0.5)
+
+    bad = osp_check(d, actuator=fires_half_the_time)
+    assert bad.verdict == VIOLATED and "sampled actuator" in bad.reason
+    assert abs(bad.violating_state["z"]) > bad.certificate["z_critical"]
+
+
+def test_network_condition_margin_is_delta_minus_two_gamma_on_the_cycle():
+    _, d = dsg(f"{COUNTER}/procedure1-half-delta.toml")
+    r = network_check(d)
+    assert r.verdict == VIOLATED
+    # Cycle, h = 0.1: B^T Gamma B = 2 gamma_m I = I / 0.9; margin = 0.5556 - 1/0.9.
+    assert r.margin == pytest.approx(0.5556 - 1 / 0.9, abs=1e-9)
+    assert network_check(dsg("paper/case-1")[1]).verdict == HOLDS
+
+
+def test_star_with_cyclic_formula_violates_the_network_condition():
+    _, d = dsg(f"{COUNTER}/star-cyclic-formula.toml")
+    r = network_check(d)
+    assert r.verdict == VIOLATED
+    assert r.certificate["delta_min"] > r.certificate["cyclic_formula"] + 0.5
+    assert r.violating_state["eigenvalue"] < 0
+
+
+def test_local_and_prop8_certificates_hold_and_can_fail():
+    _, d1 = dsg("paper/case-1")
+    assert local_check(d1).verdict == HOLDS
+    assert local_check(d1, gamma=0.9 * d1.gamma_m).verdict == VIOLATED
+    assert prop8_check(d1).verdict == NOT_APPLICABLE
+    _, d2 = dsg("paper/case-2-3")
+    assert prop8_check(d2).verdict == HOLDS
+    assert local_check(d2).verdict == NOT_APPLICABLE
+    # A compensator whose output map is not Bbar^T Omega Abar: the certificate must fail.
+    comp = d2.compensators[0]
+    bad = type(comp)(comp.h, comp.d)
+    bad.__dict__["C_bar"] = comp.C_bar + 0.1
+    broken = dataclasses.replace(d2, compensators=(bad, *d2.compensators[1:]))
+    r = prop8_check(broken)
+    assert r.verdict == VIOLATED and r.violating_state["residual"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    ("case", "na", "words"),
+    [
+        ("paper/case-2-2", ["prop6", "prop7", "prop9"], "no delay"),
+        ("paper/case-2-1", ["prop6", "prop7", "prop9"], "only passive"),
+        ("paper/case-3-3", ["prop6", "prop7", "prop9"], "nominal 12"),
+        ("paper/case-1", ["prop9"], "Procedure 2"),
+    ],
+)
+def test_not_applicable_with_the_reason(case, na, words):
+    sc, d = dsg(case)
+    app = applicability(sc, d)
+    assert [k for k in ("prop6", "prop7", "prop9") if app[k] is not None] == na
+    assert any(words in app[k] for k in na)
+
+
+def test_drift_holds_on_case_1_at_ten_thousand_states():
+    sc, d = dsg("paper/case-1")
+    res = {r.name: r for r in drift_checks(sc, d)}
+    for kind in ("visited", "random", "adversarial"):
+        for p in ("prop6", "prop7"):
+            assert res[f"{p}.{kind}"].verdict == HOLDS, res[f"{p}.{kind}"].reason
+    assert res["prop7.random"].certificate["states"] >= 10_000
+    assert res["prop9"].verdict == NOT_APPLICABLE
+
+
+def test_drift_holds_on_case_2_3():
+    sc, d = dsg("paper/case-2-3")
+    res = {r.name: r for r in drift_checks(sc, d, random_states=3000)}
+    assert all(res[f"prop9.{k}"].verdict == HOLDS for k in ("visited", "random", "adversarial"))
+
+
+def test_route_plant_reproduces_prop9_when_delays_match():
+    sc, d = dsg("paper/case-2-3")
+    plant = route_plant(d, sc.transport.delays)
+    rng = np.random.default_rng(5)
+    x = rng.uniform(0, 40, (300, 12))
+    x -= x.mean(axis=1, keepdims=True)
+    s = plant.state(x, rng.integers(-1, 2, (300, plant.D, 6)))
+    np.testing.assert_allclose(
+        plant.drift(s), drift_compensated(d, (plant.G @ s.T).T, plant.system), atol=1e-9
+    )
+
+
+def run_cli(capsys, *args):
+    status = main(["check", *args])
+    return status, capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("file", "violated"),
+    [
+        ("procedure1-half-delta", ["network", "prop6.random", "prop7.random", "prop7.adversarial"]),
+        ("procedure2-half-delta", ["network", "prop9.random", "prop9.adversarial"]),
+        (
+            "procedure2-nominal-below-true",
+            ["plant9.visited", "plant9.random", "plant9.adversarial"],
+        ),
+        ("star-cyclic-formula", ["network"]),
+    ],
+)
+def test_counterexamples_are_reported_violated_with_a_state(capsys, file, violated):
+    status, out = run_cli(
+        capsys, f"{COUNTER}/{file}.toml", "--json", "--no-montecarlo", "--random-states", "3000"
+    )
+    rep = json.loads(out)
+    assert status == 1 and rep["exit_status"] == 1 and rep["verdict"] == VIOLATED
+    checks = {c["name"]: c for c in rep["checks"]}
+    for name in violated:
+        assert checks[name]["verdict"] == VIOLATED, name
+        assert checks[name]["violating_state"], name
+        if name.startswith(("prop", "plant")):
+            assert checks[name]["violating_state"]["drift"] > 0
+    if file == "procedure2-nominal-below-true":
+        assert (
+            checks["prop9"]["verdict"] == NOT_APPLICABLE
+            and "nominal 2" in checks["prop9"]["reason"]
+        )
+
+
+def test_half_delta_drift_is_positive_by_a_clear_amount():
+    # NOTES.md: with delta at half the bound, random states with positive drift exist.
+    sc, d = dsg(f"{COUNTER}/procedure2-half-delta.toml")
+    res = {r.name: r for r in drift_checks(sc, d, random_states=3000)}
+    assert res["prop9.adversarial"].certificate["max_drift"] > 0.05
+
+
+def test_paper_cases_exit_status(capsys):
+    assert run_cli(capsys, "paper/case-1", "--no-montecarlo", "--random-states", "2000")[0] == 0
+    status, out = run_cli(capsys, "paper/case-2-2", "--no-montecarlo", "--random-states", "2000")
+    assert status == 0 and "not applicable" in out  # never counted as passed, but not a failure
+    assert run_cli(capsys, "paper/case-2-1", "--no-montecarlo", "--random-states", "2000")[0] == 1
+
+
+def test_usage_and_scenario_errors_exit_2(capsys, tmp_path):
+    assert main(["check", "no/such-scenario"]) == 2
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nsteps = -3\n')
+    assert main(["check", str(bad)]) == 2
+    assert main(["check", "paper/case-1", "--random-states", "0"]) == 2
+
+
+def test_montecarlo_agrees_with_the_simulator_and_catches_a_wrong_one():
+    sc, d = dsg("paper/case-1")
+    ok = montecarlo_check(sc, d, simulator=simulate_aggregate, replicates=1500, states=4)
+    assert ok.verdict == HOLDS
+
+    def wrong_gain(scenario, replicates, seed=None, steps=None, **kw):
+        # A simulator whose controllers act twice as hard as the design says.
+        spec = dataclasses.replace(scenario.control, gain=2 * float(scenario.control.gain))
+        return simulate_aggregate(
+            dataclasses.replace(scenario, control=spec), replicates, seed=seed, steps=steps
+        )
+
+    bad = montecarlo_check(sc, d, simulator=wrong_gain, replicates=1500, states=4)
+    assert bad.verdict == VIOLATED and bad.violating_state is not None
+
+
+def test_montecarlo_with_delay_and_compensator():
+    sc, d = dsg("paper/case-2-3")
+    r = montecarlo_check(sc, d, simulator=simulate_aggregate, replicates=1500, states=4)
+    assert r.verdict == HOLDS, r.reason
+    assert (
+        montecarlo_check(*dsg("paper/case-2-2"), simulator=simulate_aggregate).verdict
+        == NOT_APPLICABLE
+    )
