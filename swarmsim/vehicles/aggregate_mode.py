@@ -101,7 +101,16 @@ class AggregateFloor(Floor):
         self.lev[2 * self.src[e] + 1] -= a
         self.carried += a
         self.net_dispatched(e, a)
-        row = [v.id, e + 1, self.src[e] + 1, self.dst[e] + 1, a, LOADED if a > 0 else VIRTUAL,
-               self.env.now, math.nan, ""]
+        row = [
+            v.id,
+            e + 1,
+            self.src[e] + 1,
+            self.dst[e] + 1,
+            a,
+            LOADED if a > 0 else VIRTUAL,
+            self.env.now,
+            math.nan,
+            "",
+        ]
         self.trips.append(row)
         v.wake.succeed((a, dur, row))

@@ -144,7 +144,10 @@ class VehicleConfig:
             "control steps between position samples",
         )
         if mode == "physical":
-            for name, levels in (("input", factory.input_levels), ("output", factory.output_levels)):
+            for name, levels in (
+                ("input", factory.input_levels),
+                ("output", factory.output_levels),
+            ):
                 bad = np.flatnonzero(levels < 0)
                 if bad.size:
                     i = int(bad[0])
@@ -156,8 +159,9 @@ class VehicleConfig:
                     )
         return cls(mode, fleet, speed, cap_in, cap_out, transit, breakdowns, interval)
 
-    def with_overrides(self, *, mode: str | None = None, fleet: int | None = None,
-                       source: str = "<command line>") -> VehicleConfig:
+    def with_overrides(
+        self, *, mode: str | None = None, fleet: int | None = None, source: str = "<command line>"
+    ) -> VehicleConfig:
         """A copy with ``mode`` and/or ``fleet`` replaced (e.g. from the command line)."""
         v = _Validator(source)
         out = self
@@ -335,7 +339,9 @@ class _Validator:
             return TransitSpec(model, low=low, high=high)
         jitter = value.get("jitter", 0.0)
         if not _is_number(jitter) or not math.isfinite(jitter) or jitter < 0:
-            self.fail("transit.jitter", jitter, "a finite number >= 0 (sigma of the lognormal factor)")
+            self.fail(
+                "transit.jitter", jitter, "a finite number >= 0 (sigma of the lognormal factor)"
+            )
         return TransitSpec("distance", jitter=float(jitter))
 
     def breakdowns(self, value: Any) -> Breakdowns | None:
@@ -347,14 +353,18 @@ class _Validator:
             if k not in ("mtbf", "rate", "mttr"):
                 self.fail(f"breakdowns.{k}", value[k], "allowed keys are mtbf or rate, and mttr")
         if ("mtbf" in value) == ("rate" in value):
-            self.fail("breakdowns", dict(value), "give exactly one of mtbf (steps) or rate (per step)")
+            self.fail(
+                "breakdowns", dict(value), "give exactly one of mtbf (steps) or rate (per step)"
+            )
         if "mtbf" in value:
             mtbf = self.positive("breakdowns.mtbf", value["mtbf"], "mean steps between failures")
         else:
             rate = value["rate"]
             if not _is_number(rate) or not (0 < rate <= 1):
                 self.fail(
-                    "breakdowns.rate", rate, "a failure rate in (0, 1] failures per vehicle per step"
+                    "breakdowns.rate",
+                    rate,
+                    "a failure rate in (0, 1] failures per vehicle per step",
                 )
             mtbf = 1.0 / float(rate)
         if "mttr" not in value:

@@ -58,7 +58,20 @@ class VehicleBase:
     with its start and end coordinates for the position samples).
     """
 
-    __slots__ = ("at", "ax", "ay", "bx", "by", "floor", "id", "route", "segs", "since", "state", "wake")
+    __slots__ = (
+        "at",
+        "ax",
+        "ay",
+        "bx",
+        "by",
+        "floor",
+        "id",
+        "route",
+        "segs",
+        "since",
+        "state",
+        "wake",
+    )
 
     def __init__(self, floor: Floor, vid: int, at: int) -> None:
         self.floor = floor
@@ -73,11 +86,15 @@ class VehicleBase:
         self.route = 0
         self.segs: list | None = [] if floor.detailed else None
 
-    def set_state(self, state: int, now: float, ax: float, ay: float, bx: float, by: float, route: int) -> None:
+    def set_state(
+        self, state: int, now: float, ax: float, ay: float, bx: float, by: float, route: int
+    ) -> None:
         """Enter ``state`` at ``now``, moving from ``(ax, ay)`` to ``(bx, by)`` (metres)."""
         self.floor.state_time[self.state] += now - self.since
         if self.segs is not None:
-            self.segs.append((self.since, now, self.state, self.route, self.ax, self.ay, self.bx, self.by))
+            self.segs.append(
+                (self.since, now, self.state, self.route, self.ax, self.ay, self.bx, self.by)
+            )
         self.state = state
         self.since = now
         self.ax, self.ay, self.bx, self.by = ax, ay, bx, by
@@ -259,7 +276,9 @@ class Floor:
         self.trips.append([-1, e + 1, origin + 1, dest + 1, a, LOST, now, math.nan, reason])
         if self.detailed:
             what = "buffer empty" if reason == "empty" else "no idle vehicle"
-            self.events.append((now, "lost_dispatch", f"route {e + 1} ({a:+d}): {what} at PP {origin + 1}"))
+            self.events.append(
+                (now, "lost_dispatch", f"route {e + 1} ({a:+d}): {what} at PP {origin + 1}")
+            )
 
     # ------------------------------------------------------------------ running
     def run(self) -> None:

@@ -76,7 +76,9 @@ class LocalSensor:
         c = comp.C_blocks
         self._x = tuple(float(v) for v in c[0].ravel())
         # self._coef[lag - 1] multiplies u(t - lag); C_{j+1} multiplies u(t - d + j - 1).
-        self._coef = [tuple(float(v) for v in c[comp.d - lag + 1].ravel()) for lag in range(1, comp.d + 1)]
+        self._coef = [
+            tuple(float(v) for v in c[comp.d - lag + 1].ravel()) for lag in range(1, comp.d + 1)
+        ]
         # Newest first: hist[0] = u(t-1). Before the run nothing was dispatched.
         self._hist = deque([(0.0, 0.0)] * comp.d, maxlen=comp.d)
 

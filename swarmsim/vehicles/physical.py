@@ -14,11 +14,15 @@
   (no vehicle)*. A served ``+1`` carries a unit ``O^s -> I^d``; a ``-1`` is a real reverse trip
   ``I^d -> O^s``. A vehicle that finds its drop buffer full waits there (``blocked``) until
   production makes room.
-* **Next route**: a vehicle that has dropped at PP ``k`` parks at ``k`` when the pick-up
-  demand there, ``D_k = sum of u_c > 0 of k's outbound routes + sum of -u_c > 0 of its
-  inbound routes`` (the expected dispatches per step from ``k``), exceeds the vehicles already
-  parked at ``k``; otherwise it returns empty along the route it came by and parks at the
-  other end. Empty trips take the route's transit time.
+* **Next route**: the demand of PP ``k`` is ``D_k = sum of u_c > 0 over k's outbound routes
+  + sum of -u_c > 0 over its inbound routes`` (latest guidance: the expected dispatches per
+  step that pick up at ``k``); its *uncovered* demand is ``D_k`` minus the vehicles parked at
+  or driving empty to ``k``. A vehicle that has dropped at ``k`` parks there while ``k``'s
+  demand is uncovered; otherwise it drives empty to the neighbour (a PP sharing a route
+  with ``k``) with the largest uncovered demand, or parks at ``k`` when no neighbour needs one.
+  When a dispatch is lost for want of a vehicle, the PP calls one vehicle from a neighbour
+  that has more parked than its demand. Empty trips
+  take the joining route's transit time. No process polls: vehicles move on events only.
 * **Breakdowns** (optional): failures in calendar time, exponential with mean ``mtbf`` steps;
   repairs exponential with mean ``mttr``. A vehicle that fails en route stops where it is
   (its load stays on board) and resumes after repair; one waiting at a full buffer fails
@@ -54,6 +58,7 @@ __all__ = ["PhysicalFloor"]
 EPS = 1e-15
 BLOCK = 1024
 _BREAK = object()
+_MOVE = object()
 
 
 class _Draws:
@@ -131,7 +136,10 @@ class _Vehicle(VehicleBase):
                 yield from self._repair(x, y, 0)
                 fl.park(self, self.at)
                 continue
-            e, a, dur, row, origin, dest, drop_row = order
+            if order[0] is _MOVE:  # called to a neighbour that lacked a vehicle
+                yield from self._relocate(self.at, order[1], order[2])
+                continue
+            e, _a, dur, row, origin, dest, drop_row = order
             yield from self._travel(origin, dest, dur, S_LOADED, e + 1)
             put = cont[drop_row].put(1)
             if not put.triggered:  # drop buffer full: wait for room
@@ -144,15 +152,23 @@ class _Vehicle(VehicleBase):
             if env.now >= self.next_fail:  # failed while waiting at the full buffer
                 x, y = fl.pos[dest]
                 yield from self._repair(x, y, 0)
-            if fl.wants_vehicle(dest):
+            target = fl.next_stop(dest)
+            if target is None:
                 fl.park(self, dest)
-                continue
-            back = fl.transit.trip(e)
-            empty = [self.id, e + 1, dest + 1, origin + 1, -a, EMPTY, env.now, math.nan, ""]
-            fl.trips.append(empty)
-            yield from self._travel(dest, origin, back, S_EMPTY, e + 1)
-            empty[7] = env.now
-            fl.park(self, origin)
+            else:
+                yield from self._relocate(dest, *target)
+
+    def _relocate(self, k: int, j: int, e: int):
+        """Drive empty from PP ``k`` to its neighbour ``j`` along route ``e`` and park there."""
+        fl = self.floor
+        env = fl.env
+        direction = 1 if fl.src[e] == k else -1
+        row = [self.id, e + 1, k + 1, j + 1, direction, EMPTY, env.now, math.nan, ""]
+        fl.trips.append(row)
+        yield from self._travel(k, j, fl.transit.trip(e), S_EMPTY, e + 1)
+        row[7] = env.now
+        fl.incoming[j] -= 1
+        fl.park(self, j)
 
 
 class PhysicalFloor(Floor):
@@ -165,14 +181,26 @@ class PhysicalFloor(Floor):
         for i in range(self.n):
             cap.extend([float(cfg.capacity_input[i]), float(cfg.capacity_output[i])])
         self.cap = cap
-        self.cont = [simpy.Container(env, capacity=c, init=x) for c, x in zip(cap, self.x0, strict=True)]
+        self.cont = [
+            simpy.Container(env, capacity=c, init=x) for c, x in zip(cap, self.x0, strict=True)
+        ]
         self.bd = cfg.breakdowns is not None
         if self.bd:
             self.draw_fail = _Draws(self.rng["breakdown"], cfg.breakdowns.mtbf)
             self.draw_repair = _Draws(self.rng["breakdown"], cfg.breakdowns.mttr)
         self.pools: list[deque] = [deque() for _ in range(self.n)]
+        self.incoming = [0] * self.n  # vehicles driving empty toward each PP
+        # Neighbours of each PP: (other PP, route joining them), the route's own order.
+        self.neighbours: list[list[tuple[int, int]]] = [[] for _ in range(self.n)]
+        for e, (s, d) in enumerate(zip(self.src, self.dst, strict=True)):
+            self.neighbours[s].append((d, e))
+            self.neighbours[d].append((s, e))
         self.shortfall = {"outflow": 0.0, "inflow": 0.0, "disturbance": 0.0}
-        fleet = cfg.fleet if cfg.fleet is not None else int(sum(int(v) + 1 for v in self.transit_sizes()))
+        fleet = (
+            cfg.fleet
+            if cfg.fleet is not None
+            else int(sum(int(v) + 1 for v in self.transit_sizes()))
+        )
         self.vehicles = []
         for vid in range(fleet):
             home = self.src[vid % self.m]
@@ -263,17 +291,48 @@ class PhysicalFloor(Floor):
         self.pools[v.at].remove(v)
         v.wake.succeed(_BREAK)
 
-    def wants_vehicle(self, k: int) -> bool:
-        """True when PP ``k``'s pick-up demand exceeds the vehicles parked there."""
+    def demand(self, k: int) -> float:
+        """Expected pick-ups per step at PP ``k`` under the latest guidance: ``u_c > 0`` of
+        its outbound routes and ``-u_c > 0`` of its inbound routes."""
         uc = self.uc
-        demand = 0.0
+        total = 0.0
         for e in self.out_routes[k]:
             if uc[e] > 0:
-                demand += uc[e]
+                total += uc[e]
         for e in self.in_routes[k]:
             if uc[e] < 0:
-                demand -= uc[e]
-        return len(self.pools[k]) < demand
+                total -= uc[e]
+        return total
+
+    def unmet(self, k: int) -> float:
+        """Demand at PP ``k`` not covered by the vehicles parked there or driving there."""
+        return self.demand(k) - len(self.pools[k]) - self.incoming[k]
+
+    def next_stop(self, k: int) -> tuple[int, int] | None:
+        """Where a vehicle that just dropped at PP ``k`` goes: None to park at ``k`` (its
+        demand is not covered, or no neighbour needs a vehicle more), else ``(j, route)``:
+        the neighbour with the largest uncovered demand."""
+        if self.unmet(k) > 0:
+            return None
+        best, best_gap = None, 0.0
+        for j, e in self.neighbours[k]:
+            gap = self.unmet(j)
+            if gap > best_gap:
+                best, best_gap = (j, e), gap
+        if best is not None:
+            self.incoming[best[0]] += 1
+        return best
+
+    def call_vehicle(self, k: int) -> None:
+        """PP ``k`` lacked a vehicle: call one from a neighbour with more parked than needed."""
+        for j, e in self.neighbours[k]:
+            pool = self.pools[j]
+            if pool and self.unmet(j) < 0:
+                v = pool.pop()
+                v.token += 1
+                self.incoming[k] += 1
+                v.wake.succeed((_MOVE, k, e))
+                return
 
     def dispatch(self, e: int, a: int) -> None:
         s, d = self.src[e], self.dst[e]
@@ -288,6 +347,7 @@ class PhysicalFloor(Floor):
         pool = self.pools[pick_pp]
         if not pool:
             self.lost(e, a, pick_pp, drop_pp, "no_vehicle")
+            self.call_vehicle(pick_pp)
             return
         v = pool.popleft()
         v.token += 1

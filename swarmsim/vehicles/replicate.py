@@ -24,7 +24,16 @@ STREAMS = ("actuator", "transit", "fleet", "breakdown")
 #: Reasons of lost dispatches (``trips.parquet`` column ``reason``), by code.
 REASONS = ("", "empty", "no_vehicle")
 _REASON_CODE = {r: k for k, r in enumerate(REASONS)}
-TRIP_COLUMNS = ("vehicle", "route", "origin", "destination", "direction", "kind", "depart", "arrive")
+TRIP_COLUMNS = (
+    "vehicle",
+    "route",
+    "origin",
+    "destination",
+    "direction",
+    "kind",
+    "depart",
+    "arrive",
+)
 
 
 @dataclass
@@ -52,10 +61,7 @@ class ReplicateRun:
 
 
 def _trip_arrays(rows: list[list]) -> dict[str, np.ndarray]:
-    if rows:
-        cols = list(zip(*rows, strict=True))
-    else:
-        cols = [()] * 9
+    cols = list(zip(*rows, strict=True)) if rows else [()] * 9
     out = {
         "vehicle": np.asarray(cols[0], dtype=np.int32),
         "route": np.asarray(cols[1], dtype=np.int32),

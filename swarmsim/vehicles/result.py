@@ -71,7 +71,9 @@ class VehicleResult:
                 "replicate": np.repeat(np.arange(r, dtype=np.int32), t1 * nb),
                 "step": np.tile(np.repeat(np.arange(t1, dtype=np.int32), nb), r),
                 "pp": np.tile(np.repeat(np.arange(1, nb // 2 + 1, dtype=np.int32), 2), r * t1),
-                "buffer": pd.Categorical.from_codes(np.tile(np.arange(nb) % 2, r * t1), ["input", "output"]),
+                "buffer": pd.Categorical.from_codes(
+                    np.tile(np.arange(nb) % 2, r * t1), ["input", "output"]
+                ),
                 "level": self.levels.reshape(-1),
             }
         )
@@ -138,7 +140,11 @@ class VehicleResult:
 
     def events(self) -> pd.DataFrame:
         """Detailed replicates: disturbances, breakdowns, repairs and lost dispatches."""
-        rows = [(run.replicate, t, k, txt) for run in self._detailed() for t, k, txt in run.detail["events"]]
+        rows = [
+            (run.replicate, t, k, txt)
+            for run in self._detailed()
+            for t, k, txt in run.detail["events"]
+        ]
         frame = pd.DataFrame(rows, columns=["replicate", "time", "kind", "text"])
         frame["replicate"] = frame["replicate"].astype(np.int32)
         frame["time"] = frame["time"].astype(np.float64)
@@ -170,7 +176,10 @@ class VehicleResult:
         transit = arr[done] - dep[done]
         lost = counts["lost_empty"] + counts["lost_no_vehicle"]
         moved = np.count_nonzero(carrying)
-        shortfall = {k: float(sum(run.shortfall.get(k, 0.0) for run in self.runs)) for k in ("outflow", "inflow", "disturbance")}
+        shortfall = {
+            k: float(sum(run.shortfall.get(k, 0.0) for run in self.runs))
+            for k in ("outflow", "inflow", "disturbance")
+        }
         err = np.abs(self.ledger_error()).max()
         return {
             "mode": self.mode,
@@ -183,14 +192,18 @@ class VehicleResult:
             "lost_dispatches": lost,
             "lost_empty": counts["lost_empty"],
             "lost_no_vehicle": counts["lost_no_vehicle"],
-            "service_ratio": float(counts["dispatched"] / counts["fired"]) if counts["fired"] else None,
+            "service_ratio": float(counts["dispatched"] / counts["fired"])
+            if counts["fired"]
+            else None,
             "transport_rate": float(moved / (r * t)),
             "requested_rate": float(counts["fired"] / (r * t)),
             "trips_loaded": int(np.count_nonzero(kinds == KINDS.index("loaded"))),
             "trips_virtual": int(np.count_nonzero(kinds == KINDS.index("virtual"))),
             "trips_empty": int(np.count_nonzero(kinds == KINDS.index("empty"))),
             "utilisation": float(busy / fleet_time) if fleet_time else None,
-            "state_fractions": {s: float(v / fleet_time) if fleet_time else None for s, v in st.items()},
+            "state_fractions": {
+                s: float(v / fleet_time) if fleet_time else None for s, v in st.items()
+            },
             "mean_transit": float(transit.mean()) if transit.size else None,
             "p95_transit": float(np.percentile(transit, 95)) if transit.size else None,
             "refused": shortfall,

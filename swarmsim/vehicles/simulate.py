@@ -88,7 +88,9 @@ def simulate_vehicles(
     if replicates < 1:
         raise ValueError(f"replicates = {replicates!r} must be >= 1")
     if config is None:
-        config = VehicleConfig.from_table(scenario.vehicles, source=scenario.source, factory=scenario.factory)
+        config = VehicleConfig.from_table(
+            scenario.vehicles, source=scenario.source, factory=scenario.factory
+        )
     config = config.with_overrides(mode=mode, fleet=fleet)
     requested = config.fleet
     dsg = design(scenario.factory, scenario.control, scenario.transport.delays)
@@ -96,7 +98,9 @@ def simulate_vehicles(
     t0 = time.perf_counter()
     workers = max(1, min(int(workers), replicates))
     if workers == 1:
-        runs = _run_chunk(scenario, config, dsg, seed, steps, 0, replicates, detail_set, _delay_offset, progress)
+        runs = _run_chunk(
+            scenario, config, dsg, seed, steps, 0, replicates, detail_set, _delay_offset, progress
+        )
     else:
         size = max(1, math.ceil(replicates / (workers * CHUNKS_PER_WORKER)))
         starts = list(range(0, replicates, size))
@@ -104,8 +108,16 @@ def simulate_vehicles(
         with ProcessPoolExecutor(workers) as pool:
             futures = [
                 pool.submit(
-                    _run_chunk, scenario, config, dsg, seed, steps, a, min(size, replicates - a),
-                    detail_set, _delay_offset,
+                    _run_chunk,
+                    scenario,
+                    config,
+                    dsg,
+                    seed,
+                    steps,
+                    a,
+                    min(size, replicates - a),
+                    detail_set,
+                    _delay_offset,
                 )
                 for a in starts
             ]

@@ -47,7 +47,9 @@ class TransitModel:
     ``max_steps`` bounds every integer transit per route (None for ``distance``).
     """
 
-    def __init__(self, scenario: Scenario, config: VehicleConfig, rng: np.random.Generator, offset: int = 0) -> None:
+    def __init__(
+        self, scenario: Scenario, config: VehicleConfig, rng: np.random.Generator, offset: int = 0
+    ) -> None:
         spec = config.transit
         tr = scenario.transport
         m = scenario.factory.n_routes
