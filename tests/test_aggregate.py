@@ -1,0 +1,302 @@
+"""The aggregate model: semantics, mass balance, backends, reproducibility, statistics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy import stats
+
+from swarmsim.aggregate import simulate_aggregate
+from swarmsim.scenario import load_scenario, parse_scenario, resolve_scenario
+
+#: Mass balance must hold to this (units of material) at every step (issue 2, item 4).
+MASS_TOL = 1e-9
+#: Family-wise false-alarm rate of the statistical tests in this file.
+ALPHA = 1e-3
+
+
+def scenario(law="procedure1", delay=0, topology="cycle", size=4, steps=40, flows=True, seed=3, **control):
+    ctl = {"law": law, "normalizer": "arctan", "gain": 0.75, **control}
+    if law == "procedure2" and "nominal_delay" not in ctl:
+        ctl["nominal_delay"] = delay if isinstance(delay, int) else 3
+    n = size
+    table = {
+        "name": "t",
+        "steps": steps,
+        "seed": seed,
+        "factory": {
+            "topology": topology,
+            "size": n,
+            "production_gain": 0.2,
+            "input_levels": [float((13 * i) % 31) for i in range(n)],
+            "output_levels": [float((17 * i + 9) % 37) for i in range(n)],
+        },
+        "control": ctl,
+        "transport": {"delay": delay},
+    }
+    if flows:
+        table["flows"] = [
+            {"pp": 1, "buffer": "input", "rate": 0.05},
+            {"pp": n, "buffer": "output", "rate": -0.07},
+        ]
+        table["disturbances"] = [{"step": steps // 2, "pp": 2, "buffer": "output", "amount": -4.0}]
+    return parse_scenario(table, source="<test>")
+
+
+LAWS = ["consensus", "procedure1", "procedure2"]
+DELAYS = [0, 3, {"min": 1, "max": 4, "per": "route"}, {"min": 0, "max": 3, "per": "trip"}]
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+@pytest.mark.parametrize("delay", DELAYS, ids=["d0", "d3", "route1-4", "trip0-3"])
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("topology", ["cycle", "star"])
+def test_mass_balance_every_law_and_delay_model(law, delay, topology, backend):
+    if law == "procedure2" and delay == 0:
+        pytest.skip("procedure2 needs a nominal delay >= 1 for a compensator; covered with d3")
+    sc = scenario(law, delay, topology, size=5)
+    res = simulate_aggregate(sc, replicates=16, backend=backend)
+    err = np.abs(res.mass_balance_error())
+    assert err.shape == (16, sc.steps + 1)
+    assert err.max() <= MASS_TOL
+    # material really moves: otherwise the balance would hold trivially
+    assert np.abs(res.u_a).sum() > 0
+
+
+def test_mass_balance_check_detects_a_leak():
+    res = simulate_aggregate(scenario("procedure1", 2), replicates=4)
+    res.in_transit[:, 10:] += 1.0  # a unit that vanished from the books
+    assert np.abs(res.mass_balance_error()).max() == pytest.approx(1.0)
+
+
+def reference_trajectory(sc, u_a: np.ndarray) -> np.ndarray:
+    """Eqs. (1), (2), (3) and (34) written out PP by PP, route by route (no matrices)."""
+    f = sc.factory
+    n, steps = f.n_pp, u_a.shape[0]
+    xi = f.input_levels.astype(float).copy()
+    xo = f.output_levels.astype(float).copy()
+    delays = sc.transport.delays
+    pending: dict[int, np.ndarray] = {}
+    out = [np.ravel(np.column_stack([xi, xo]))]
+    flow = sc.flow_vector()
+    dist = sc.disturbance_table()
+    for t in range(steps):
+        p = f.h * (xi - xo)  # eq. (3) as NOTES.md writes it
+        new_i = xi - p + flow[0::2]
+        new_o = xo + p + flow[1::2]
+        for e, (s, d) in enumerate(f.routes.tolist()):
+            new_o[s] -= u_a[t, e]
+            pending.setdefault(t + int(delays[e]), np.zeros(n))[d] += u_a[t, e]
+        new_i += pending.pop(t, np.zeros(n))
+        xi, xo = new_i, new_o
+        x = np.ravel(np.column_stack([xi, xo]))
+        if t + 1 in dist:
+            x = x + dist[t + 1]
+            xi, xo = x[0::2].copy(), x[1::2].copy()
+        out.append(x)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("delay", [0, 1, 4, {"min": 1, "max": 5, "per": "route"}], ids=["d0", "d1", "d4", "route"])
+@pytest.mark.parametrize("law", ["consensus", "procedure1"])
+def test_levels_follow_eq34_given_the_draws(law, delay):
+    """Given the actuator draws the run made, the levels are those of (34) written out by hand:
+    a unit dispatched at t leaves O^s in x(t+1) and first shows in I^d in x(t+d+1)."""
+    sc = scenario(law, delay, size=4, steps=30)
+    res = simulate_aggregate(sc, replicates=3, detail=(0, 1, 2))
+    for k in range(3):
+        expected = reference_trajectory(sc, res.u_a[k])
+        np.testing.assert_allclose(res.levels[k], expected, rtol=0, atol=1e-9)
+
+
+def test_eq34_check_fails_when_a_delay_is_off_by_one():
+    sc = scenario("procedure1", 3, size=4, steps=30)
+    res = simulate_aggregate(sc, replicates=1)
+    shifted = parse_scenario(
+        {**_table_of(sc), "transport": {"delay": 4}}, source="<test>"
+    )  # the reference with d + 1 must disagree
+    expected = reference_trajectory(shifted, res.u_a[0])
+    assert np.abs(res.levels[0] - expected).max() > 0.5
+
+
+def _table_of(sc):
+    f = sc.factory
+    return {
+        "name": "t",
+        "steps": sc.steps,
+        "seed": sc.seed,
+        "factory": {
+            "topology": "cycle",
+            "size": f.n_pp,
+            "production_gain": 0.2,
+            "input_levels": f.input_levels.tolist(),
+            "output_levels": f.output_levels.tolist(),
+        },
+        "control": {"law": "procedure1", "normalizer": "arctan", "gain": 0.75},
+        "flows": [
+            {"pp": 1, "buffer": "input", "rate": 0.05},
+            {"pp": f.n_pp, "buffer": "output", "rate": -0.07},
+        ],
+        "disturbances": [{"step": sc.steps // 2, "pp": 2, "buffer": "output", "amount": -4.0}],
+    }
+
+
+def test_detail_records_the_controller_and_the_actuator():
+    sc = scenario("procedure1", 2)
+    res = simulate_aggregate(sc, replicates=2, detail=(1,))
+    assert res.u_c.shape == (1, sc.steps, sc.factory.n_routes)
+    assert set(np.unique(res.u_a)) <= {-1.0, 0.0, 1.0}
+    # the actuator never fires against the sign of its guidance, nor without guidance
+    assert np.all(res.u_a * res.u_c >= 0)
+    assert np.all(res.u_a[res.u_c == 0] == 0)
+    assert np.abs(res.u_c).max() <= 1.0
+
+
+PAPER = ["case-1", "case-2-1", "case-2-2", "case-2-3", "case-3-1", "case-3-2", "case-3-3"]
+
+
+@pytest.mark.parametrize("name", [f"paper/{c}" for c in PAPER] + ["examples/custom-graph", "examples/star-fork-join"])
+def test_compiled_kernel_equals_numpy_reference(name):
+    sc = load_scenario(resolve_scenario(name))
+    a = simulate_aggregate(sc, replicates=24, seed=11, backend="compiled", detail=(0, 5))
+    b = simulate_aggregate(sc, replicates=24, seed=11, backend="numpy", detail=(0, 5))
+    np.testing.assert_array_equal(a.u_a, b.u_a)
+    np.testing.assert_allclose(a.levels, b.levels, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(a.in_transit, b.in_transit)
+
+
+def test_trip_delays_match_between_backends():
+    sc = scenario("procedure1", {"min": 0, "max": 6, "per": "trip"})
+    a = simulate_aggregate(sc, replicates=10, backend="compiled")
+    b = simulate_aggregate(sc, replicates=10, backend="numpy")
+    np.testing.assert_allclose(a.levels, b.levels, rtol=0, atol=1e-12)
+
+
+def test_same_seed_same_result_and_replicates_independent_of_r():
+    sc = load_scenario(resolve_scenario("paper/case-2-3"))
+    a = simulate_aggregate(sc, replicates=3, seed=5, steps=60)
+    b = simulate_aggregate(sc, replicates=7, seed=5, steps=60)
+    c = simulate_aggregate(sc, replicates=3, seed=6, steps=60)
+    np.testing.assert_array_equal(a.levels, b.levels[:3])
+    assert not np.array_equal(a.levels, c.levels)
+    assert not np.array_equal(b.levels[0], b.levels[1])
+
+
+def test_disturbance_is_applied_to_x_at_its_step():
+    sc = load_scenario(resolve_scenario("paper/case-1"))
+    res = simulate_aggregate(sc, replicates=2, steps=150)
+    quiet = parse_scenario(
+        {
+            "name": "q",
+            "steps": 150,
+            "seed": sc.seed,
+            "factory": {
+                "topology": "cycle",
+                "size": 6,
+                "production_gain": 0.1,
+                "input_levels": [15, 40, 30, 10, 5, 2],
+                "output_levels": [27, 25, 2, 15, 30, 17],
+            },
+            "control": {"law": "procedure1", "normalizer": "arctan", "gain": 0.3},
+            "flows": [
+                {"pp": 1, "buffer": "input", "rate": 0.05},
+                {"pp": 6, "buffer": "output", "rate": -0.05},
+            ],
+        },
+        source="<test>",
+    )
+    ref = simulate_aggregate(quiet, replicates=2, steps=150)
+    np.testing.assert_array_equal(res.levels[:, :150], ref.levels[:, :150])
+    diff = res.levels[:, 150] - ref.levels[:, 150]
+    expected = np.zeros(12)
+    expected[7] = -15.0  # O^4 is row 2*3 + 1
+    np.testing.assert_allclose(diff, np.broadcast_to(expected, diff.shape), atol=1e-12)
+
+
+def test_one_step_mean_is_the_expected_actuator_output():
+    """E[x(1)] = A x(0) + B u_c(x(0)) (+ flows): one step of 20,000 replicates, per buffer
+    a z-test of the sample mean against the exact value, Bonferroni over the 12 buffers."""
+    sc = load_scenario(resolve_scenario("paper/case-2-1"))
+    sc = parse_scenario(
+        {
+            "name": "one",
+            "steps": 1,
+            "seed": 2,
+            "factory": {
+                "topology": "cycle",
+                "size": 6,
+                "production_gain": 0.1,
+                "input_levels": [15, 40, 30, 10, 5, 2],
+                "output_levels": [27, 25, 2, 15, 30, 17],
+            },
+            "control": {"law": "consensus", "normalizer": "arctan", "gain": 0.05},
+            "transport": {"delay": 0},
+        },
+        source="<test>",
+    )
+    from swarmsim.theory import design
+
+    f = sc.factory
+    d = design(f, sc.control)
+    u_c = d.controllers.guidance(-(f.B.T @ f.x0))
+    assert np.all(np.abs(u_c) > 0.05) and np.all(np.abs(u_c) < 0.95)  # genuinely random draws
+    exact = f.A @ f.x0 + f.B @ u_c
+    var = np.abs(f.B) @ (np.abs(u_c) - u_c**2)  # each buffer sees one route here
+    res = simulate_aggregate(sc, replicates=20_000, seed=9)
+    x1 = res.levels[:, 1]
+    z = (x1.mean(axis=0) - exact) / np.sqrt(var / x1.shape[0])
+    crit = stats.norm.ppf(1 - ALPHA / (2 * 12))
+    assert np.all(np.abs(z) < crit), z
+    # and the same test rejects a model whose actuator is biased by 5%
+    z_bad = (x1.mean(axis=0) - (f.A @ f.x0 + f.B @ (1.05 * u_c))) / np.sqrt(var / x1.shape[0])
+    assert np.any(np.abs(z_bad) >= crit)
+
+
+def test_large_cycle_stays_sparse():
+    from swarmsim.aggregate.bench import _cycle_scenario
+
+    sc = _cycle_scenario(100_000)
+    assert sc.factory.B.nnz == 2 * sc.factory.n_routes
+    res = simulate_aggregate(sc, replicates=2, steps=3, detail=())
+    assert res.levels.shape == (2, 4, 200_000)
+    assert np.abs(res.mass_balance_error()).max() <= 1e-6 * sc.factory.x0.sum()
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    n=st.integers(3, 9),
+    topo=st.sampled_from(["cycle", "line", "star", "grid", "random"]),
+    law=st.sampled_from(LAWS),
+    h=st.floats(0.02, 0.9),
+    gain=st.floats(0.05, 3.0),
+    delay=st.one_of(st.integers(0, 6), st.just({"min": 0, "max": 4, "per": "trip"})),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_property_random_factories(n, topo, law, h, gain, delay, seed):
+    """No crash, mass balance, same seed same result, over random topologies and parameters."""
+    ctl = {"law": law, "normalizer": "arctan", "gain": gain}
+    if law == "procedure2":
+        ctl["nominal_delay"] = max(1, delay if isinstance(delay, int) else 2)
+    table = {
+        "name": "p",
+        "steps": 25,
+        "seed": seed,
+        "factory": {
+            "topology": topo,
+            "size": n,
+            "production_gain": h,
+            "input_levels": [float((seed >> i) % 11) for i in range(n)],
+            "output_levels": [float((seed >> (i + 3)) % 13) for i in range(n)],
+        },
+        "control": ctl,
+        "transport": {"delay": delay},
+        "flows": [{"pp": 1, "buffer": "input", "rate": 0.1}],
+    }
+    sc = parse_scenario(table, source="<hypothesis>")
+    a = simulate_aggregate(sc, replicates=3)
+    b = simulate_aggregate(sc, replicates=3)
+    assert np.all(np.isfinite(a.levels))
+    assert np.abs(a.mass_balance_error()).max() <= MASS_TOL * max(1.0, np.abs(a.levels).max())
+    np.testing.assert_array_equal(a.levels, b.levels)
