@@ -3,12 +3,12 @@
 Reads the files of docs/architecture.md ("Result files") for one replicate and calls
 :func:`~swarmsim.recording.record.record_run`. Only ``summary.json`` and
 ``trajectories.parquet`` are required; routes, positions, trips and events are drawn when
-present. The factory (layout included) comes from the directory's ``scenario.toml``.
+present. The factory (layout included) and the disturbances come from the directory's
+``scenario.toml`` through the scenario loader (see :func:`load_factory` for the fallbacks).
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import tomllib
@@ -19,11 +19,14 @@ import networkx as nx
 import numpy as np
 import pandas as pd
 
+from swarmsim.errors import ScenarioError
 from swarmsim.factory.factory import Factory
-from swarmsim.factory.topologies import TOPOLOGIES, build_topology
 from swarmsim.recording.events import disturbance_events
 from swarmsim.recording.inputs import RecordingError
 from swarmsim.recording.record import record_run
+from swarmsim.scenario.builtin import resolve_scenario
+from swarmsim.scenario.loader import load_scenario
+from swarmsim.scenario.model import Scenario
 
 __all__ = ["levels_from_trajectories", "load_factory", "record_directory"]
 
@@ -53,13 +56,15 @@ def record_directory(
     traj = _read(root / "trajectories.parquet", required=True)
     levels = levels_from_trajectories(traj, replicate, root / "trajectories.parquet")
     if factory is None:
-        factory = load_factory(root, design, levels[0])
+        factory, scenario = load_factory(root, summary, levels[0])
+    else:
+        scenario = _find_scenario(root, summary)
     delays = _delays(design, factory, root / "summary.json")
     frames = {
         name: _replicate_rows(_read(root / f"{name}.parquet"), replicate)
         for name in ("routes", "positions", "trips", "events")
     }
-    events = _with_disturbances(frames["events"], root / "scenario.toml")
+    events = _with_disturbances(frames["events"], scenario, steps)
     return record_run(
         rrd_path,
         factory=factory,
@@ -114,68 +119,60 @@ def levels_from_trajectories(
     return levels
 
 
-def load_factory(root: Path, design: dict[str, Any], initial: np.ndarray) -> Factory:
-    """The factory of the run in ``root``: from ``scenario.toml`` through the scenario
-    loader when it is available, else from the file's ``[factory]`` table (named topology
-    or explicit routes), else from ``summary.design.routes``. The routes must match
+def load_factory(
+    root: Path, summary: dict[str, Any], initial: np.ndarray
+) -> tuple[Factory, Scenario | None]:
+    """The factory of the run in ``root`` and its scenario when one is found.
+
+    The scenario is the directory's ``scenario.toml`` when it holds a ``[factory]`` table,
+    else ``summary["source"]`` (a file or built-in name, e.g. for a built-in scenario whose
+    copy is only a comment). Without either, the factory is built from
+    ``summary.design.routes`` with a seeded spring layout. The routes must match
     ``design.routes`` when the summary lists them.
     """
-    toml_path = root / "scenario.toml"
-    factory = _factory_from_loader(toml_path) or _factory_from_table(toml_path, initial)
-    routes = design.get("routes")
-    if factory is None:
-        if not routes:
-            raise RecordingError(
-                str(root), "scenario.toml", None, "a scenario.toml or summary.design.routes"
-            )
+    scenario = _find_scenario(root, summary)
+    routes = (summary.get("design") or {}).get("routes")
+    if scenario is not None:
+        factory = scenario.factory
+    elif routes:
         g = nx.DiGraph()
         g.add_nodes_from(range(1, initial.size // 2 + 1))
         g.add_edges_from(tuple(r) for r in routes)
+        # The recording draws the layout only; the gain is a valid placeholder.
         factory = Factory.from_graph(
             g, h=0.5, input_levels=initial[0::2], output_levels=initial[1::2]
         )
-    if routes is not None and [list(map(str, r)) for r in routes] != [
-        list(map(str, r)) for r in factory.route_labels()
-    ]:
+    else:
+        raise RecordingError(
+            str(root), "scenario.toml", None, "a scenario with a [factory] table or design.routes"
+        )
+    if routes is not None and _labels(routes) != _labels(factory.route_labels()):
         raise RecordingError(
             str(root / "summary.json"),
             "design.routes",
             routes,
             f"the scenario's routes {factory.route_labels()}",
         )
-    return factory
+    return factory, scenario
 
 
-def _factory_from_loader(toml_path: Path) -> Factory | None:
-    if not toml_path.is_file():
-        return None
-    try:
-        loader = importlib.import_module("swarmsim.scenario.loader")
-    except ImportError:
-        return None
-    load = getattr(loader, "load_scenario", None)
-    return load(toml_path).factory if callable(load) else None
+def _labels(routes) -> list[list[str]]:
+    return [[str(p) for p in r] for r in routes]
 
 
-def _factory_from_table(toml_path: Path, initial: np.ndarray) -> Factory | None:
-    if not toml_path.is_file():
-        return None
-    with toml_path.open("rb") as fh:
-        table = tomllib.load(fh).get("factory", {})
-    kind = table.get("topology", "cycle")
-    n = initial.size // 2
-    # The recording draws the layout; gains do not matter, a valid placeholder is used.
-    kw = {"h": 0.5, "input_levels": initial[0::2], "output_levels": initial[1::2]}
-    if kind in TOPOLOGIES:
-        return build_topology(kind, int(table.get("size", n)), seed=int(table.get("seed", 0)), **kw)
-    if kind == "graph" and "routes" in table:
-        g = nx.DiGraph()
-        g.add_nodes_from(range(1, n + 1))
-        g.add_edges_from(tuple(r) for r in table["routes"])
-        return Factory.from_graph(g, **kw)
-    raise RecordingError(
-        str(toml_path), "factory.topology", kind, f"one of {', '.join((*TOPOLOGIES, 'graph'))}"
-    )
+def _find_scenario(root: Path, summary: dict[str, Any]) -> Scenario | None:
+    copy = root / "scenario.toml"
+    if copy.is_file():
+        with copy.open("rb") as fh:
+            if "factory" in tomllib.load(fh):
+                return load_scenario(copy)
+    source = summary.get("source")
+    if isinstance(source, str) and source:
+        try:
+            return load_scenario(resolve_scenario(source))
+        except ScenarioError:
+            return None  # e.g. a file that has moved since the run: fall back to the routes
+    return None
 
 
 def _read_summary(path: Path) -> dict[str, Any]:
@@ -218,14 +215,23 @@ def _delays(design: dict[str, Any], factory: Factory, source: Path) -> np.ndarra
     return arr.astype(np.int64)
 
 
-def _with_disturbances(events: pd.DataFrame | None, toml_path: Path) -> pd.DataFrame | None:
-    """Add the scenario's disturbances when ``events.parquet`` does not list any."""
+def _with_disturbances(
+    events: pd.DataFrame | None, scenario: Scenario | None, steps: int
+) -> pd.DataFrame | None:
+    """Add the scenario's disturbances when ``events.parquet`` does not list any (those after
+    the last step, e.g. of a run shortened with ``--steps``, are left out)."""
     if events is not None and (events["kind"].astype(str) == "disturbance").any():
         return events
-    if not toml_path.is_file():
-        return events
-    with toml_path.open("rb") as fh:
-        dist = tomllib.load(fh).get("disturbances", [])
+    dist = [
+        {
+            "step": d.step,
+            "pp": scenario.factory.pp_ids[d.pp],
+            "buffer": d.buffer,
+            "amount": d.amount,
+        }
+        for d in (scenario.disturbances if scenario is not None else ())
+        if 0 <= d.step <= steps
+    ]
     if not dist:
         return events
     extra = disturbance_events(dist)

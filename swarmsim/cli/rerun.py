@@ -1,0 +1,57 @@
+"""``swarmsim rerun``: a rerun recording (.rrd) of a results directory already on disk."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "rerun",
+        help="record a results directory as a rerun .rrd file",
+        description=(
+            "Record one replicate of the run in DIR as a rerun recording: the factory graph, the "
+            "floor with the moving vehicles (or units in transit), stock levels, route signals, "
+            "spread and storage function V, and events, on the timelines step and sim_time. "
+            "Open it with `rerun FILE.rrd`. No viewer is started unless --spawn is given."
+        ),
+    )
+    p.add_argument(
+        "dir", type=Path, metavar="DIR", help="a results directory written by `swarmsim run`"
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="FILE.rrd",
+        help="recording to write (default DIR/recording.rrd)",
+    )
+    p.add_argument("--replicate", type=int, default=0, help="the replicate recorded (default 0)")
+    p.add_argument(
+        "--samples-per-step",
+        type=int,
+        default=4,
+        help="position samples per control step (default 4)",
+    )
+    p.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    # Imported here: rerun takes about half a second to import, which other commands skip.
+    from swarmsim.recording import record_directory
+
+    out = args.out if args.out is not None else args.dir / "recording.rrd"
+    path = record_directory(
+        args.dir,
+        out,
+        replicate=args.replicate,
+        samples_per_step=args.samples_per_step,
+        spawn=args.spawn,
+    )
+    if not args.quiet:
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB); open it with: rerun {path}")
+    return 0

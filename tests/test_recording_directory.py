@@ -1,0 +1,216 @@
+"""``record_directory`` and ``swarmsim rerun`` on results directories built by hand."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from swarmsim.cli.main import main
+from swarmsim.recording import RecordingError, record_directory
+
+T = 12
+N = 3
+# The run was shortened with --steps 12, so the disturbance at step 40 falls outside it.
+SCENARIO = """name = "hand-made"
+steps = 50
+seed = 1
+[factory]
+topology = "cycle"
+size = 3
+production_gain = 0.1
+input_levels = [1, 2, 3]
+output_levels = [4, 5, 6]
+[control]
+law = "procedure1"
+gain = 0.3
+[transport]
+delay = 1
+[[disturbances]]
+step = 6
+pp = 2
+buffer = "output"
+amount = -2.5
+[[disturbances]]
+step = 40
+pp = 1
+buffer = "input"
+amount = 1.0
+"""
+
+
+@pytest.fixture(autouse=True)
+def strict_rerun():
+    rr.set_strict_mode(True)
+    yield
+    rr.set_strict_mode(False)
+
+
+def level(rep: int, step: int, pp: int, buffer: str) -> float:
+    """Level written to the hand-made trajectories: distinct per replicate/step/PP/buffer."""
+    return 1000.0 * rep + 10.0 * pp + (buffer == "output") + 0.01 * step
+
+
+@pytest.fixture
+def result_dir(tmp_path):
+    d = tmp_path / "res"
+    d.mkdir()
+    rows = [
+        (r, s, p, b, level(r, s, p, b))
+        for r in (0, 1)
+        for s in range(T + 1)
+        for p in range(1, N + 1)
+        for b in ("input", "output")
+    ]
+    traj = pd.DataFrame(rows, columns=["replicate", "step", "pp", "buffer", "level"])
+    traj["buffer"] = traj["buffer"].astype("category")
+    traj.to_parquet(d / "trajectories.parquet")
+    step = np.repeat(np.arange(T), N)
+    route = np.tile(np.arange(1, N + 1), T)
+    u_a = np.where((step == 2) & (route == 1), 1.0, 0.0)
+    pd.DataFrame({"replicate": 0, "step": step, "route": route, "u_c": 0.5, "u_a": u_a}).to_parquet(
+        d / "routes.parquet"
+    )
+    summary = {
+        "scenario": "hand-made",
+        "model": "aggregate",
+        "replicates": 2,
+        "seed": 1,
+        "steps": T,
+        "wall_s": 0.0,
+        "design": {"routes": [[1, 2], [2, 3], [3, 1]], "delays": [1, 1, 1]},
+    }
+    (d / "summary.json").write_text(json.dumps(summary))
+    (d / "scenario.toml").write_text(SCENARIO)
+    return d
+
+
+def scalar_rows(path, entity):
+    chunks = (
+        RrdReader(path)
+        .stream()
+        .filter(content=entity, is_static=False, components="Scalars:scalars")
+        .to_chunks()
+    )
+    t = pa.concat_tables(
+        [
+            pa.Table.from_batches([c.to_record_batch()]).select(["step", "Scalars:scalars"])
+            for c in chunks
+        ]
+    )
+    t = t.sort_by("step")
+    return t.column("step").to_pylist(), [v[0] for v in t.column("Scalars:scalars").to_pylist()]
+
+
+def texts(path):
+    chunks = (
+        RrdReader(path)
+        .stream()
+        .filter(content="/events", is_static=False, components="TextLog:text")
+        .to_chunks()
+    )
+    t = pa.concat_tables(
+        [
+            pa.Table.from_batches([c.to_record_batch()]).select(["step", "TextLog:text"])
+            for c in chunks
+        ]
+    )
+    return list(
+        zip(
+            t.column("step").to_pylist(),
+            [v[0] for v in t.column("TextLog:text").to_pylist()],
+            strict=True,
+        )
+    )
+
+
+@pytest.mark.parametrize("replicate", [0, 1])
+def test_buffers_equal_trajectories_at_chosen_steps(result_dir, tmp_path, replicate):
+    out = record_directory(result_dir, tmp_path / "r.rrd", replicate=replicate)
+    for pp, buffer in ((1, "input"), (3, "output")):
+        steps, vals = scalar_rows(out, f"/buffers/pp{pp}/{buffer}")
+        assert steps == list(range(T + 1))
+        for s in (0, 5, T):
+            assert vals[s] == level(replicate, s, pp, buffer)
+
+
+def test_disturbances_from_the_scenario_become_events(result_dir, tmp_path):
+    out = record_directory(result_dir, tmp_path / "r.rrd")
+    ev = texts(out)
+    assert len(ev) == 1  # the one at step 40 is after the run's last step
+    assert ev[0][0] == 6 and "-2.5" in ev[0][1] and "PP 2 output" in ev[0][1]
+
+
+def test_aggregate_transit_uses_summary_delays(result_dir, tmp_path):
+    out = record_directory(result_dir, tmp_path / "r.rrd", samples_per_step=2)
+    chunks = (
+        RrdReader(out)
+        .stream()
+        .filter(content="/factory/floor/transit", is_static=False)
+        .to_chunks()
+    )
+    t = pa.concat_tables(
+        [
+            pa.Table.from_batches([c.to_record_batch()]).select(["sim_time", "Points2D:positions"])
+            for c in chunks
+        ]
+    ).sort_by("sim_time")
+    counts = [len(v) for v in t.column("Points2D:positions").to_pylist()]
+    # dispatched at step 2 with delay 1: visible for 2 < tau < 4, i.e. at tau = 2.5, 3, 3.5
+    assert counts == [0] * 5 + [1, 1, 1] + [0] * (2 * T + 1 - 8)
+
+
+def test_replicate_without_route_detail_still_records(result_dir, tmp_path):
+    out = record_directory(result_dir, tmp_path / "r1.rrd", replicate=1)
+    paths = set(RrdReader(out).store().schema().entity_paths())
+    assert "/buffers/pp3/output" in paths
+    assert not any(p.startswith("/routes/") for p in paths)  # routes.parquet holds replicate 0 only
+
+
+def test_missing_replicate_is_an_error(result_dir, tmp_path):
+    with pytest.raises(RecordingError, match=r"replicate = 5.*\[0, 1\]"):
+        record_directory(result_dir, tmp_path / "r.rrd", replicate=5)
+
+
+def test_routes_that_disagree_with_the_scenario_are_an_error(result_dir, tmp_path):
+    summary = json.loads((result_dir / "summary.json").read_text())
+    summary["design"]["routes"] = [[1, 3], [3, 2], [2, 1]]
+    (result_dir / "summary.json").write_text(json.dumps(summary))
+    with pytest.raises(RecordingError, match=r"design\.routes"):
+        record_directory(result_dir, tmp_path / "r.rrd")
+
+
+def test_cli_writes_the_recording(result_dir, tmp_path, capsys):
+    out = tmp_path / "cli.rrd"
+    assert main(["rerun", str(result_dir), "--out", str(out), "--replicate", "1"]) == 0
+    assert f"rerun {out}" in capsys.readouterr().out
+    _, vals = scalar_rows(out, "/buffers/pp2/input")
+    assert vals[7] == level(1, 7, 2, "input")
+
+
+def test_cli_default_output_and_errors(result_dir, tmp_path, capsys):
+    assert main(["rerun", str(result_dir), "-q"]) == 0
+    assert (result_dir / "recording.rrd").stat().st_size > 0
+    assert capsys.readouterr().out == ""
+    assert main(["rerun", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("swarmsim: error:") and "nowhere" in err
+    assert not (tmp_path / "x.rrd").exists()
+    (result_dir / "trajectories.parquet").unlink()
+    assert main(["rerun", str(result_dir), "--out", str(tmp_path / "x.rrd")]) == 2
+    assert "trajectories.parquet" in capsys.readouterr().err
+
+
+def test_stub_scenario_copy_falls_back_to_the_summary_routes(result_dir, tmp_path):
+    """A built-in scenario run writes a comment-only scenario.toml; without a usable
+    ``source`` the factory is rebuilt from ``design.routes``."""
+    (result_dir / "scenario.toml").write_text("# scenario hand-made from <builtin:gone>\n")
+    out = record_directory(result_dir, tmp_path / "r.rrd")
+    paths = set(RrdReader(out).store().schema().entity_paths())
+    assert {"/factory/graph", "/buffers/pp3/output"} <= paths
+    assert "/events" not in paths  # the disturbances were in the scenario file only
