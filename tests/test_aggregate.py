@@ -17,7 +17,9 @@ MASS_TOL = 1e-9
 ALPHA = 1e-3
 
 
-def scenario(law="procedure1", delay=0, topology="cycle", size=4, steps=40, flows=True, seed=3, **control):
+def scenario(
+    law="procedure1", delay=0, topology="cycle", size=4, steps=40, flows=True, seed=3, **control
+):
     ctl = {"law": law, "normalizer": "arctan", "gain": 0.75, **control}
     if law == "procedure2" and "nominal_delay" not in ctl:
         ctl["nominal_delay"] = delay if isinstance(delay, int) else 3
@@ -99,7 +101,9 @@ def reference_trajectory(sc, u_a: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-@pytest.mark.parametrize("delay", [0, 1, 4, {"min": 1, "max": 5, "per": "route"}], ids=["d0", "d1", "d4", "route"])
+@pytest.mark.parametrize(
+    "delay", [0, 1, 4, {"min": 1, "max": 5, "per": "route"}], ids=["d0", "d1", "d4", "route"]
+)
 @pytest.mark.parametrize("law", ["consensus", "procedure1"])
 def test_levels_follow_eq34_given_the_draws(law, delay):
     """Given the actuator draws the run made, the levels are those of (34) written out by hand:
@@ -157,7 +161,9 @@ def test_detail_records_the_controller_and_the_actuator():
 PAPER = ["case-1", "case-2-1", "case-2-2", "case-2-3", "case-3-1", "case-3-2", "case-3-3"]
 
 
-@pytest.mark.parametrize("name", [f"paper/{c}" for c in PAPER] + ["examples/custom-graph", "examples/star-fork-join"])
+@pytest.mark.parametrize(
+    "name", [f"paper/{c}" for c in PAPER] + ["examples/custom-graph", "examples/star-fork-join"]
+)
 def test_compiled_kernel_equals_numpy_reference(name):
     sc = load_scenario(resolve_scenario(name))
     a = simulate_aggregate(sc, replicates=24, seed=11, backend="compiled", detail=(0, 5))

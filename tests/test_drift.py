@@ -25,7 +25,9 @@ def paper_cycle():
 
 
 def star():
-    return build_topology("star", 5, h=0.2, input_levels=[9, 1, 4, 0, 7], output_levels=[2, 8, 3, 6, 1])
+    return build_topology(
+        "star", 5, h=0.2, input_levels=[9, 1, 4, 0, 7], output_levels=[2, 8, 3, 6, 1]
+    )
 
 
 def _z(samples: np.ndarray, exact: float) -> float:
@@ -79,7 +81,9 @@ def test_compensated_drift_matches_monte_carlo():
         xi = xbar[o : o + 2]
         z_d = xbar[o + 2 : o + 4]
         ui = u_now[:, 2 * i : 2 * i + 2]
-        nxt[:, o : o + 2] = a @ xi + np.array([z_d[0], 0.0]) + np.column_stack([np.zeros(DRAWS), ui[:, 1]])
+        nxt[:, o : o + 2] = (
+            a @ xi + np.array([z_d[0], 0.0]) + np.column_stack([np.zeros(DRAWS), ui[:, 1]])
+        )
         for k in range(d - 1):
             nxt[:, o + 2 + 2 * k : o + 4 + 2 * k] = xbar[o + 4 + 2 * k : o + 6 + 2 * k]
         nxt[:, o + 2 * d : o + 2 * d + 2] = ui
@@ -124,7 +128,9 @@ def test_procedure2_drift_sign_at_and_below_the_bound():
     bad = design(f, ControlSpec("procedure2", gain=0.75, nominal_delay=5, delta=good.delta_min / 2))
     sysm = augmented_system(good)
     x = _random_states(f, 20_000, 0.6, rng)
-    routes = rng.integers(-1, 2, size=(20_000, 5, f.n_routes)) * (rng.random((20_000, 5, f.n_routes)) < 0.3)
+    routes = rng.integers(-1, 2, size=(20_000, 5, f.n_routes)) * (
+        rng.random((20_000, 5, f.n_routes)) < 0.3
+    )
     u_hist = np.einsum("ie,bke->bki", f.B.toarray(), routes.astype(float))
     xb = sysm.augment(x, u_hist)
     assert drift_compensated(good, xb, sysm).max() <= 1e-12

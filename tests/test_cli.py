@@ -1,0 +1,164 @@
+"""The `swarmsim` command: run, design, plot, list; outputs, errors, atomicity."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from swarmsim.cli.main import main
+from swarmsim.cli.plot import levels_from_frame
+
+SUMMARY_KEYS = {"scenario", "model", "replicates", "seed", "steps", "wall_s", "design"}
+DESIGN_KEYS = {"law", "gamma_m", "delta", "delta_min", "margin", "routes", "delays"}
+
+
+def test_run_writes_the_documented_files(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert (
+        main(
+            ["run", "paper/case-3-3", "-R", "5", "--steps", "40", "--seed", "4", "--out", str(out)]
+        )
+        == 0
+    )
+    traj = pd.read_parquet(out / "trajectories.parquet")
+    assert list(traj.columns) == ["replicate", "step", "pp", "buffer", "level"]
+    assert len(traj) == 5 * 41 * 12
+    assert traj["step"].min() == 0 and traj["step"].max() == 40
+    assert traj["pp"].min() == 1 and traj["pp"].max() == 6
+    assert set(traj["buffer"].astype(str)) == {"input", "output"}
+    assert traj["level"].dtype == np.float64
+    assert pd.api.types.is_integer_dtype(traj["replicate"]) and pd.api.types.is_integer_dtype(
+        traj["step"]
+    )
+    # initial levels of the paper (Section V) at step 0 of every replicate
+    first = traj[(traj.step == 0) & (traj.replicate == 2)].sort_values(["pp", "buffer"])
+    np.testing.assert_array_equal(first.level.to_numpy()[0::2], [15, 40, 30, 10, 5, 2])
+    np.testing.assert_array_equal(first.level.to_numpy()[1::2], [27, 25, 2, 15, 30, 17])
+    s = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(s) and DESIGN_KEYS <= set(s["design"])
+    assert (
+        s["replicates"] == 5 and s["seed"] == 4 and s["steps"] == 40 and s["model"] == "aggregate"
+    )
+    assert s["design"]["routes"] == [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [6, 1]]
+    assert all(8 <= d <= 12 for d in s["design"]["delays"])
+    assert s["design"]["delta_min"] == pytest.approx(2.1832, abs=1e-4)
+    assert (out / "scenario.toml").read_text().startswith("#")
+    routes = pd.read_parquet(out / "routes.parquet")
+    assert set(routes.columns) == {"replicate", "step", "route", "u_c", "u_a"}
+    assert "results in" in capsys.readouterr().out
+
+
+def test_run_is_reproducible(tmp_path):
+    for k in (1, 2):
+        assert (
+            main(
+                [
+                    "run",
+                    "paper/case-2-1",
+                    "-R",
+                    "3",
+                    "--steps",
+                    "30",
+                    "-q",
+                    "--out",
+                    str(tmp_path / str(k)),
+                ]
+            )
+            == 0
+        )
+    a = pd.read_parquet(tmp_path / "1" / "trajectories.parquet")
+    b = pd.read_parquet(tmp_path / "2" / "trajectories.parquet")
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_plot_round_trip_and_png(tmp_path):
+    out = tmp_path / "r"
+    main(["run", "paper/case-1", "-R", "4", "--steps", "20", "-q", "--out", str(out)])
+    traj = pd.read_parquet(out / "trajectories.parquet")
+    levels = levels_from_frame(traj)
+    assert levels.shape == (4, 21, 12)
+    assert not np.isnan(levels).any()
+    row = traj[
+        (traj.replicate == 3) & (traj.step == 7) & (traj.pp == 4) & (traj.buffer == "output")
+    ]
+    assert levels[3, 7, 7] == row.level.item()
+    assert main(["plot", str(out), "--out", str(tmp_path / "f.png")]) == 0
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_design_json_and_text(capsys):
+    assert main(["design", "paper/case-2-3", "--json"]) == 0
+    block = json.loads(capsys.readouterr().out)
+    assert block["design"]["delta_min"] == pytest.approx(2.1024, abs=1e-4)
+    assert block["design"]["gamma_m"] == pytest.approx([1.0512] * 6, abs=1e-4)
+    assert all(c["holds"] for c in block["certificates"])
+    assert main(["design", "examples/star-fork-join"]) == 0
+    text = capsys.readouterr().out
+    assert "cyclic formula" in text and "margin" in text
+
+
+def test_list_names_the_paper_cases(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for c in ("case-1", "case-2-1", "case-2-2", "case-2-3", "case-3-1", "case-3-2", "case-3-3"):
+        assert f"paper/{c}" in out
+
+
+def test_bad_scenario_exits_2_with_file_key_value(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nsteps = 10\n[factory]\ntopology = "cycel"\nsize = 3\nproduction_gain = 0.1\n'
+                   '[control]\nlaw = "procedure1"\ngain = 0.3\n')  # fmt: skip
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "factory.topology" in err and "cycel" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_usage_errors_exit_2(tmp_path, capsys):
+    assert main(["run", "paper/case-1", "-R", "0", "--out", str(tmp_path / "o")]) == 2
+    assert "--replicates" in capsys.readouterr().err
+    assert main(["run", "no/such-scenario"]) == 2
+
+
+def _listing(d: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("disk full"), KeyboardInterrupt()])
+def test_failed_run_keeps_earlier_results(tmp_path, monkeypatch, exc):
+    out = tmp_path / "r"
+    assert main(["run", "paper/case-1", "-R", "2", "--steps", "10", "-q", "--out", str(out)]) == 0
+    before = _listing(out)
+    import swarmsim.cli.run as run_mod
+
+    calls = {"n": 0}
+    real = run_mod.write_parquet
+
+    def failing(frame, target):
+        calls["n"] += 1
+        if calls["n"] == 2:  # the second table: one file of the new run is already written
+            raise exc
+        return real(frame, target)
+
+    monkeypatch.setattr(run_mod, "write_parquet", failing)
+    code = None
+    try:
+        code = main(["run", "paper/case-2-2", "-R", "3", "--steps", "12", "-q", "--out", str(out)])
+    except RuntimeError:
+        code = "raised"
+    assert code in ("raised", 130)
+    assert _listing(out) == before  # the earlier results, byte for byte
+    assert [p.name for p in tmp_path.iterdir()] == ["r"]  # no staging directory left behind
+
+
+def test_rerun_of_an_existing_directory_replaces_it_whole(tmp_path):
+    out = tmp_path / "r"
+    main(["run", "paper/case-1", "-R", "2", "--steps", "10", "-q", "--out", str(out)])
+    (out / "stale.txt").write_text("from an older run")
+    main(["run", "paper/case-1", "-R", "3", "--steps", "10", "-q", "--out", str(out)])
+    assert not (out / "stale.txt").exists()
+    assert json.loads((out / "summary.json").read_text())["replicates"] == 3
