@@ -39,7 +39,7 @@ def test_run_writes_the_documented_files(tmp_path, capsys):
     np.testing.assert_array_equal(first.level.to_numpy()[0::2], [15, 40, 30, 10, 5, 2])
     np.testing.assert_array_equal(first.level.to_numpy()[1::2], [27, 25, 2, 15, 30, 17])
     s = json.loads((out / "summary.json").read_text())
-    assert SUMMARY_KEYS <= set(s) and DESIGN_KEYS <= set(s["design"])
+    assert set(s) >= SUMMARY_KEYS and set(s["design"]) >= DESIGN_KEYS
     assert (
         s["replicates"] == 5 and s["seed"] == 4 and s["steps"] == 40 and s["model"] == "aggregate"
     )
