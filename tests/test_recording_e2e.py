@@ -1,0 +1,121 @@
+"""End to end: recordings of real runs of the aggregate model, and ``swarmsim run --rerun``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from swarmsim.aggregate import simulate_aggregate
+from swarmsim.cli.main import main
+from swarmsim.recording import record_run
+from swarmsim.scenario.builtin import resolve_scenario
+from swarmsim.scenario.loader import load_scenario
+
+STEPS = 160  # past the paper's disturbance at step 150
+
+
+@pytest.fixture(autouse=True)
+def strict_rerun():
+    rr.set_strict_mode(True)
+    yield
+    rr.set_strict_mode(False)
+
+
+def table(path, entity, component):
+    chunks = (
+        RrdReader(path)
+        .stream()
+        .filter(content=entity, is_static=False, components=component)
+        .to_chunks()
+    )
+    t = pa.concat_tables(
+        [
+            pa.Table.from_batches([c.to_record_batch()]).select(["step", "sim_time", component])
+            for c in chunks
+        ]
+    )
+    return t.sort_by([("sim_time", "ascending")])
+
+
+@pytest.mark.parametrize("case", ["paper/case-2-3", "paper/case-3-2"])
+def test_transit_points_match_the_models_material_in_transit(tmp_path, case):
+    """At every step, loaded minus virtual points on the floor equal the aggregate model's
+    own count of units in transit (fixed delay 5, and delays drawn per route in 8..12)."""
+    scenario = load_scenario(resolve_scenario(case))
+    res = simulate_aggregate(scenario, 1, steps=STEPS, detail=(0,))
+    routes = res.routes_frame()
+    path = tmp_path / "agg.rrd"
+    record_run(
+        path,
+        factory=scenario.factory,
+        levels=res.levels[0],
+        steps=STEPS,
+        routes_frame=routes,
+        delays=res.route_delays,
+    )
+    t = table(path, "/factory/floor/transit", "Points2D:class_ids")
+    tau = t.column("sim_time").cast(pa.int64()).to_numpy() / 1e9
+    cls = t.column("Points2D:class_ids").to_pylist()
+    net = np.array(
+        [
+            sum(1 if c == 1 else -1 for c in row)
+            for row, x in zip(cls, tau, strict=True)
+            if x == int(x)
+        ]
+    )
+    assert net.shape == (STEPS + 1,)
+    np.testing.assert_array_equal(net, np.rint(res.in_transit[0]).astype(int))
+    assert np.abs(res.in_transit[0]).max() > 0  # the check is not vacuous
+    levels = (
+        table(path, "/buffers/pp4/output", "Scalars:scalars").column("Scalars:scalars").to_pylist()
+    )
+    for s in (0, 150, STEPS):
+        assert levels[s] == [res.levels[0, s, 7]]
+
+
+def test_swarmsim_run_with_rerun(tmp_path):
+    out, rrd = tmp_path / "res", tmp_path / "run.rrd"
+    args = ["run", "paper/case-2-3", "--steps", str(STEPS), "--replicates", "2", "--out", str(out)]
+    assert main([*args, "--rerun", str(rrd), "--replicate", "1", "-q"]) == 0
+    traj = pd.read_parquet(out / "trajectories.parquet")
+    rep1 = traj[
+        (traj["replicate"] == 1) & (traj["pp"] == 2) & (traj["buffer"] == "input")
+    ].sort_values("step")
+    vals = table(rrd, "/buffers/pp2/input", "Scalars:scalars").column("Scalars:scalars").to_pylist()
+    assert len(vals) == STEPS + 1
+    for s in (0, 100, STEPS):
+        assert vals[s] == [rep1["level"].iloc[s]]
+    ev = table(rrd, "/events", "TextLog:text")
+    assert ev.column("step").to_pylist() == [150]
+    assert "disturbance" in ev.column("TextLog:text")[0].as_py()[0]
+
+
+def test_transit_check_fails_with_a_delay_one_step_off(tmp_path):
+    """The comparison above can fail: recorded with each delay one step too long, the points
+    on the floor no longer match the model's material in transit."""
+    scenario = load_scenario(resolve_scenario("paper/case-2-3"))
+    res = simulate_aggregate(scenario, 1, steps=60, detail=(0,))
+    path = tmp_path / "off.rrd"
+    record_run(
+        path,
+        factory=scenario.factory,
+        levels=res.levels[0],
+        steps=60,
+        routes_frame=res.routes_frame(),
+        delays=res.route_delays + 1,
+    )
+    t = table(path, "/factory/floor/transit", "Points2D:class_ids")
+    tau = t.column("sim_time").cast(pa.int64()).to_numpy() / 1e9
+    cls = t.column("Points2D:class_ids").to_pylist()
+    net = np.array(
+        [
+            sum(1 if c == 1 else -1 for c in row)
+            for row, x in zip(cls, tau, strict=True)
+            if x == int(x)
+        ]
+    )
+    assert not np.array_equal(net, np.rint(res.in_transit[0]).astype(int))
