@@ -43,6 +43,7 @@ SETTLE_TOL = 1.5
 #: The per-replicate metrics of :func:`run_metrics`, with their units.
 METRICS = {
     "spread_final": "units of material",
+    "spread_window": "units of material",
     "distance_final": "units of material",
     "fluctuation": "units of material",
     "settling_step": "steps",
@@ -231,7 +232,9 @@ def run_metrics(
     tol: float = SETTLE_TOL,
 ) -> pd.DataFrame:
     """One row per replicate with the metrics of :data:`METRICS` and ``recovery_<step>`` per
-    disturbance. The fluctuation window is clipped to the run's length."""
+    disturbance. ``spread_window`` is the mean spread over the fluctuation window (how far from
+    consensus the levels sit), ``fluctuation`` how much each buffer moves in it; the window is
+    clipped to the run's length."""
     lv = as_levels(data)
     ds = sorted(int(d) for d in disturbance_steps if 0 < int(d) < lv.shape[1])
     t_end = lv.shape[1] - 1
@@ -240,6 +243,7 @@ def run_metrics(
         {
             "replicate": np.arange(lv.shape[0]),
             "spread_final": spread(lv)[:, -1],
+            "spread_window": spread(lv)[:, win[0] : win[1] + 1].mean(axis=1),
             "distance_final": distance_to_consensus(lv, consensus)[:, -1],
             "fluctuation": fluctuation(lv, win),
             "settling_step": settling_step(lv, tol, until=ds[0] if ds else None),

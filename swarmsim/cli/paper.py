@@ -1,0 +1,68 @@
+"""``swarmsim paper``: the paper's Section V reproduced with ensembles (analysis.paper).
+
+Writes fig9.png, fig10.png (a-c), fig11.png (a-c), table1.csv, claims.csv and report.md into
+``--out`` (default ``paper-results``), all atomically; the directory is replaced only when every
+file has been written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from swarmsim.cli.common import staged_directory
+from swarmsim.errors import SwarmsimError
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "paper",
+        help="reproduce the paper's Figs. 9-11 and Table 1 with ensembles, and judge its claims",
+        description=(
+            "Run the seven cases of Table 1 with R replicates each (aggregate model) and write "
+            "fig9.png, fig10.png, fig11.png, table1.csv (metrics as ensemble means with 95% CI), "
+            "claims.csv and report.md (each claim of the paper and whether the ensembles support it)."
+        ),
+    )
+    p.add_argument(
+        "--replicates",
+        type=int,
+        default=1000,
+        metavar="R",
+        help="replicates per case (default 1000)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="root seed (default: each scenario file's seed)"
+    )
+    p.add_argument(
+        "--out",
+        default="paper-results",
+        metavar="DIR",
+        help="output directory (default paper-results)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress messages")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.paper import run_paper, write_paper  # only the CLI imports the analysis layer
+
+    if args.replicates < 2:
+        raise SwarmsimError(
+            f"--replicates = {args.replicates}: must be >= 2 (confidence intervals need two)"
+        )
+
+    def say(case: str) -> None:
+        if not args.quiet:
+            print(f"swarmsim paper: case {case} ({args.replicates} replicates)", file=sys.stderr)
+
+    res = run_paper(args.replicates, args.seed, progress=say)
+    with staged_directory(args.out) as stage:
+        write_paper(res, stage)
+    claims = res.claims.drop_duplicates("claim")
+    counts = claims["overall"].value_counts().to_dict()
+    print(f"wrote {args.out}/: fig9.png fig10.png fig11.png table1.csv claims.csv report.md")
+    print("claims: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+    return 0
