@@ -1,0 +1,99 @@
+"""The paper's claims against ensembles of the seven cases (fast: 60 replicates; slow: 1000).
+
+Each claim the ensembles support is asserted by separated 95% confidence intervals; the claims
+whose verdict changes between the fluctuation and the spread metric are asserted to do so.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from analysis.paper import CASES, run_paper, write_paper
+from analysis.stats import ci_separated
+from swarmsim.cli.main import main
+
+#: Supported by the fluctuation metric (temporal sd over steps 250-300).
+BY_FLUCTUATION = [
+    "2-1-large",
+    "2-1-large-vs-2-3",
+    "2-2-consensus",
+    "2-3-much-better-2-1",
+    "2-3-better-2-2",
+    "3-1-serious",
+    "3-2-better-3-1",
+    "3-2-noticeable",
+    "3-3-comparable-2-3",
+    "3-3-comparable-1",
+]
+#: Contradicted by the spread metric: Procedure 2's wider dead zone freezes the levels further apart.
+CONTRADICTED_BY_SPREAD = [
+    "2-1-large-vs-2-3",
+    "2-3-much-better-2-1",
+    "2-3-better-2-2",
+    "3-3-comparable-1",
+]
+
+
+def verdict(claims: pd.DataFrame, key: str, judged_by: str) -> str:
+    row = claims[(claims.claim == key) & (claims.judged_by == judged_by)]
+    assert len(row) == 1, (key, judged_by)
+    return row.verdict.iloc[0]
+
+
+def check_claims(res, extra_supported=()):
+    c = res.claims
+    for key in [*BY_FLUCTUATION, *extra_supported]:
+        assert verdict(c, key, "fluctuation") == "supported", key
+    for key in CONTRADICTED_BY_SPREAD:
+        assert verdict(c, key, "spread_window") == "contradicted", key
+        assert c[c.claim == key].overall.iloc[0] == "depends on the metric"
+    assert verdict(c, "1-converges", "settling_step (tol 1.5)") == "supported"
+    for tol in ("1", "1.5", "2", "3"):
+        assert verdict(c, "1-recovers", f"recovery_end (tol {tol})") == "supported"
+
+
+@pytest.fixture(scope="module")
+def small():
+    return run_paper(60, figures=False)
+
+
+def test_claims_fast(small):
+    check_claims(small)
+
+
+def test_separated_intervals_directly(small):
+    # Independent of the claims table: the estimates themselves.
+    e = {c: r.estimates for c, r in small.cases.items()}
+    assert ci_separated(e["2-1"]["fluctuation"], e["2-2"]["fluctuation"]) == 1
+    assert ci_separated(e["3-1"]["fluctuation"], e["2-1"]["fluctuation"]) == 1
+    assert ci_separated(e["2-3"]["fluctuation"], e["2-2"]["fluctuation"]) == -1
+    assert ci_separated(e["2-3"]["spread_window"], e["2-2"]["spread_window"]) == 1
+    # No case drives a stock negative in more than a few steps on average.
+    assert all(r.estimates["negative_steps"].mean < 1 for r in small.cases.values())
+
+
+@pytest.mark.slow
+def test_claims_with_1000_replicates():
+    check_claims(run_paper(1000, figures=False), extra_supported=["3-2-better-2-1"])
+
+
+def test_write_paper_outputs(tmp_path):
+    res = run_paper(4, steps=300)
+    write_paper(res, tmp_path)
+    for name in ("fig9.png", "fig10.png", "fig11.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = pd.read_csv(tmp_path / "table1.csv", dtype={"case": str})
+    assert list(table.case) == list(CASES)
+    for m in ("fluctuation", "settling_step", "recovery_150", "negative_steps"):
+        assert {f"{m}_mean", f"{m}_ci_low", f"{m}_ci_high"} <= set(table.columns)
+    report = (tmp_path / "report.md").read_text()
+    for text in res.claims.text.unique():
+        assert text in report
+    assert "depends on the metric" in report
+    assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+def test_cli_paper_rejects_one_replicate(tmp_path):
+    assert main(["paper", "--replicates", "1", "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
