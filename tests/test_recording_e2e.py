@@ -119,3 +119,67 @@ def test_transit_check_fails_with_a_delay_one_step_off(tmp_path):
         ]
     )
     assert not np.array_equal(net, np.rint(res.in_transit[0]).astype(int))
+
+
+def _seg_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    s = np.clip(((p - a) @ ab) / float(ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(p - (a + s[:, None] * ab), axis=1)
+
+
+@pytest.mark.parametrize("mode", ["aggregate", "physical"])
+def test_vehicle_level_run_recorded(tmp_path, mode):
+    """A real vehicle-level run (breakdowns on in physical mode): buffers equal its levels,
+    every vehicle lies on a route segment, on the straight line of one of its empty trips,
+    or at a PP, and its lost dispatches and breakdowns are in the event log."""
+    from swarmsim.recording.directory import levels_from_trajectories
+    from swarmsim.vehicles import VehicleConfig, simulate_vehicles
+
+    sc = load_scenario(resolve_scenario("paper/case-2-3"))
+    table_ = {"mode": mode, "position_interval": 0.25}
+    if mode == "physical":
+        table_ |= {"fleet": 12, "breakdowns": {"mtbf": 40, "mttr": 5}}
+    cfg = VehicleConfig.from_table(table_, source="test", factory=sc.factory)
+    res = simulate_vehicles(sc, 1, steps=60, config=cfg)
+    tabs = res.tables()
+    path = tmp_path / "veh.rrd"
+    record_run(
+        path,
+        factory=sc.factory,
+        levels=levels_from_trajectories(tabs["trajectories"], 0, "trajectories"),
+        steps=60,
+        routes_frame=tabs["routes"],
+        positions_frame=tabs["positions"],
+        trips_frame=tabs["trips"],
+        events_frame=tabs["events"],
+    )
+    vals = (
+        table(path, "/buffers/pp3/output", "Scalars:scalars").column("Scalars:scalars").to_pylist()
+    )
+    for s in (0, 30, 60):
+        assert vals[s] == [res.levels[0, s, 5]]
+    pos = table(path, "/factory/floor/vehicles", "Points2D:positions")
+    assert pos.num_rows == 60 * 4 + 1
+    xy = np.array(pos.column("Points2D:positions").to_pylist(), dtype=float).reshape(-1, 2)
+    p = sc.factory.positions
+    pairs = {(int(s), int(d)) for s, d in sc.factory.routes}
+    trips = tabs["trips"]
+    empty = trips[trips["kind"].astype(str) == "empty"]
+    pairs |= {
+        (int(o) - 1, int(d) - 1) for o, d in zip(empty["origin"], empty["destination"], strict=True)
+    }
+    dist = np.min([_seg_distance(xy, p[a], p[b]) for a, b in pairs], axis=0)
+    dist = np.minimum(dist, np.min(np.linalg.norm(xy[:, None] - p[None], axis=2), axis=1))
+    assert dist.max() <= 1e-4
+    kinds = set(tabs["events"]["kind"].astype(str))
+    ev = table(path, "/events", "TextLog:text") if len(tabs["events"]) else None
+    if ev is not None:
+        text = " ".join(v[0] for v in ev.column("TextLog:text").to_pylist())
+        for kind in kinds:
+            assert f"[{kind}]" in text
+    if mode == "physical":
+        assert "breakdown" in kinds  # the run exercised breakdowns
+        cls = np.array(
+            table(path, "/factory/floor/vehicles", "Points2D:class_ids").column(1 + 1).to_pylist()
+        )
+        assert (cls == 4).any()  # some vehicle is drawn broken
