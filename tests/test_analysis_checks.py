@@ -229,3 +229,10 @@ def test_montecarlo_with_delay_and_compensator():
         montecarlo_check(*dsg("paper/case-2-2"), simulator=simulate_aggregate).verdict
         == NOT_APPLICABLE
     )
+
+
+def test_montecarlo_from_the_vehicle_level():
+    # The default simulator is the SimPy vehicle level in aggregate mode.
+    sc, d = dsg("paper/case-1")
+    r = montecarlo_check(sc, d, replicates=600, states=3)
+    assert r.verdict == HOLDS and r.certificate["simulator"].startswith("vehicle level"), r.reason

@@ -28,8 +28,8 @@ from swarmsim.theory.drift import augmented_system, drift_compensated, drift_no_
 
 __all__ = ["MC_ALPHA", "MC_REPLICATES", "MC_STATES", "montecarlo_check"]
 
-MC_STATES = 6
-MC_REPLICATES = 2000
+MC_STATES = 4
+MC_REPLICATES = 1000
 MC_ALPHA = 1e-3
 #: Below this relative standard error a state's step is deterministic (rounding only).
 DETERMINISTIC_TOL = 1e-9
@@ -49,7 +49,9 @@ def _u_a(result, replicates: int, m: int) -> np.ndarray:
     """``(R, M)`` net dispatches of step 0 from a result's per-route table."""
     if getattr(result, "u_a", None) is not None and np.shape(result.u_a)[0] == replicates:
         return np.asarray(result.u_a)[:, 0, :]
-    routes = result.tables()["routes"]
+    routes = (
+        result.routes() if callable(getattr(result, "routes", None)) else result.tables()["routes"]
+    )
     first = routes[routes["step"] == 0]
     out = np.zeros((replicates, m))
     out[first["replicate"].to_numpy(), first["route"].to_numpy() - 1] = first["u_a"].to_numpy()

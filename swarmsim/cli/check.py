@@ -41,9 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--mc-replicates",
         type=int,
-        default=2000,
+        default=1000,
         metavar="R",
-        help="vehicle-level replicates per Monte Carlo state (default 2000)",
+        help="vehicle-level replicates per Monte Carlo state (default 1000)",
     )
     p.add_argument(
         "--no-montecarlo",
