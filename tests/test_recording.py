@@ -477,3 +477,35 @@ def test_bad_input_names_the_key(tmp_path, cyc4, kwargs, key):
         record_run(tmp_path / "bad.rrd", **args)
     assert err.value.key == key
     assert not (tmp_path / "bad.rrd").exists()
+
+
+def test_grid_fast_path_equals_general_resampling(tmp_path, cyc4, trips):
+    """Positions sampled exactly at the ticks (the fast path) and the same rows shuffled
+    (the general resampling) give the same recording."""
+    from swarmsim.recording.synthetic import synthetic_positions
+
+    grid = synthetic_positions(cyc4, trips, T, SPS)
+    shuffled = grid.sample(frac=1.0, random_state=np.random.RandomState(0))
+    out = []
+    for name, frame in (("grid.rrd", grid), ("shuffled.rrd", shuffled)):
+        record_run(
+            tmp_path / name,
+            factory=cyc4,
+            levels=synthetic_levels(T, 8),
+            steps=T,
+            positions_frame=frame,
+        )
+        out.append(vehicle_positions(tmp_path / name))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    # and both equal the recording made from the trips directly
+    record_run(
+        tmp_path / "trips.rrd",
+        factory=cyc4,
+        levels=synthetic_levels(T, 8),
+        steps=T,
+        trips_frame=trips,
+    )
+    from_trips = vehicle_positions(tmp_path / "trips.rrd")
+    np.testing.assert_array_equal(out[0][0], from_trips[0])
+    np.testing.assert_array_equal(out[0][1], from_trips[1])

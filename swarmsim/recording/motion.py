@@ -87,11 +87,17 @@ class TransitPoints:
 
 
 def _state_ids(values: pd.Series, source: str) -> np.ndarray:
-    codes = values.astype(str).map(STATE_CLASS)
-    if codes.isna().any():
-        bad = values[codes.isna()].iloc[0]
+    # factorize works on the categories of a categorical column: no per-row string work
+    codes, uniques = pd.factorize(values)
+    lookup = np.array([STATE_CLASS.get(str(u), -1) for u in uniques], dtype=np.int64)
+    if (codes < 0).any() or (lookup < 0).any():
+        bad = (
+            values.iloc[int(np.flatnonzero(codes < 0)[0])]
+            if (codes < 0).any()
+            else uniques[lookup < 0][0]
+        )
         raise RecordingError(source, "state", bad, f"one of {', '.join(STATE_CLASS)}")
-    return codes.to_numpy(dtype=np.uint16)
+    return lookup[codes].astype(np.uint16)
 
 
 def _latest_index(vidx: np.ndarray, times: np.ndarray, n_vehicles: int, ticks: np.ndarray):
@@ -112,14 +118,45 @@ def _latest_index(vidx: np.ndarray, times: np.ndarray, n_vehicles: int, ticks: n
     return idx, before
 
 
+def _on_tick_grid(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTracks | None:
+    """Fast path: rows in time-major order with every vehicle sampled at exactly the ticks
+    (what the vehicle level writes with ``position_interval = 1 / samples_per_step``)."""
+    n_ticks = ticks.size
+    if len(frame) == 0 or len(frame) % n_ticks:
+        return None
+    n_veh = len(frame) // n_ticks
+    times = frame["time"].to_numpy(dtype=float).reshape(n_ticks, n_veh)
+    vehicles = frame["vehicle"].to_numpy().reshape(n_ticks, n_veh)
+    if (
+        not (np.abs(times - ticks[:, None]) <= TICK_EPS).all()
+        or not (vehicles == vehicles[0]).all()
+    ):
+        return None
+    order = np.argsort(vehicles[0], kind="stable")
+    ids = vehicles[0][order]
+    if np.unique(ids).size != n_veh:
+        return None
+    xy = np.stack(
+        [frame["x"].to_numpy(dtype=np.float32), frame["y"].to_numpy(dtype=np.float32)], axis=-1
+    )
+    state = _state_ids(frame["state"], "positions").reshape(n_ticks, n_veh)
+    return VehicleTracks(ids=ids, xy=xy.reshape(n_ticks, n_veh, 2)[:, order], state=state[:, order])
+
+
 def tracks_from_positions(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTracks:
     """Resample ``positions.parquet`` rows (one replicate) at ``ticks``."""
-    f = frame.sort_values(["vehicle", "time"], kind="stable")
-    ids, vidx = np.unique(f["vehicle"].to_numpy(), return_inverse=True)
-    times = f["time"].to_numpy(dtype=float)
-    xy = f[["x", "y"]].to_numpy(dtype=float)
-    state = _state_ids(f["state"], "positions")
-    route = f["route"].to_numpy(dtype=np.int64)
+    grid = _on_tick_grid(frame, ticks)
+    if grid is not None:
+        return grid
+    ids, vidx = np.unique(frame["vehicle"].to_numpy(), return_inverse=True)
+    times = frame["time"].to_numpy(dtype=float)
+    order = np.lexsort((times, vidx))  # by vehicle, then time (numpy: much faster than pandas)
+    vidx, times = vidx[order], times[order]
+    xy = np.column_stack([frame["x"].to_numpy(dtype=float), frame["y"].to_numpy(dtype=float)])[
+        order
+    ]
+    state = _state_ids(frame["state"], "positions")[order]
+    route = frame["route"].to_numpy(dtype=np.int64)[order]
     idx, before = _latest_index(vidx, times, ids.size, ticks)
     nxt = np.minimum(idx + 1, times.size - 1)
     t = ticks[:, None]
