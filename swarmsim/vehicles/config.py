@@ -155,7 +155,7 @@ class VehicleConfig:
                         "mode",
                         mode,
                         f"a physical floor has no negative stock, but PP {factory.pp_label(i)} "
-                        f"starts with {name} level {levels[i]!r}",
+                        f"starts with {name} level {float(levels[i]):g}",
                     )
         return cls(mode, fleet, speed, cap_in, cap_out, transit, breakdowns, interval)
 

@@ -1,0 +1,101 @@
+"""Aggregate mode *is* the aggregate model in distribution.
+
+For each scenario, R replicates of the vehicle level (``mode = "aggregate"``) and R of the
+aggregate model (:func:`swarmsim.aggregate.simulate_aggregate`, independent seeds) are
+compared buffer by buffer at steps 50, 150 and 300: the mean with Welch's t-test and the
+variance with the Brown-Forsythe test (Levene, median-centred). Each scenario is one family
+of ``2N x 3 x 2`` tests with a Bonferroni family-wise false-alarm rate of 1 %.
+
+The same machinery must notice a semantic slip: with every transit one step longer
+(the documented test hook ``_delay_offset``) it rejects.
+"""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pytest
+from scipy import stats
+
+from swarmsim.aggregate import simulate_aggregate
+from swarmsim.scenario.loader import load_scenario
+from swarmsim.vehicles import simulate_vehicles
+
+#: Family-wise false-alarm rate per scenario (Bonferroni over its tests).
+FAMILY_ALPHA = 0.01
+CHECK_STEPS = (50, 150, 300)
+SLOW_REPLICATES = 400
+PAPER_CASES = ("case-1", "case-2-1", "case-2-2", "case-2-3", "case-3-1", "case-3-2", "case-3-3")
+#: Seeds of the two ensembles (fixed: the tests are reproducible; independent streams).
+VEHICLE_SEED, AGGREGATE_SEED = 20261213, 77
+
+
+def equivalence_pvalues(a: np.ndarray, b: np.ndarray, steps) -> np.ndarray:
+    """p-values of Welch's t and Brown-Forsythe per buffer and step; ``a``, ``b``: (R, T+1, 2N).
+
+    A buffer that is constant in both ensembles (no randomness reaches it yet) gets p = 1
+    when the two constants agree and p = 0 when they do not.
+    """
+    out = []
+    for s in steps:
+        for k in range(a.shape[2]):
+            x, y = a[:, s, k], b[:, s, k]
+            if np.ptp(x) == 0 and np.ptp(y) == 0:
+                same = abs(x[0] - y[0]) <= 1e-9 * max(1.0, abs(y[0]))
+                out.extend([1.0 if same else 0.0] * 2)
+                continue
+            out.append(stats.ttest_ind(x, y, equal_var=False).pvalue)
+            out.append(stats.levene(x, y, center="median").pvalue)
+    return np.asarray(out)
+
+
+def rejected(scenario, replicates: int, steps=CHECK_STEPS, **hook) -> tuple[int, float, int]:
+    """(number of tests rejected at the Bonferroni level, smallest p, number of tests)."""
+    horizon = max(steps)
+    veh = simulate_vehicles(
+        scenario, replicates=replicates, seed=VEHICLE_SEED, steps=horizon, **hook
+    )
+    assert veh.mode == "aggregate"
+    agg = simulate_aggregate(scenario, replicates=replicates, seed=AGGREGATE_SEED, steps=horizon)
+    p = equivalence_pvalues(veh.levels, agg.levels, steps)
+    return int(np.count_nonzero(p < FAMILY_ALPHA / p.size)), float(p.min()), p.size
+
+
+def test_statistics_helper_rejects_a_shifted_mean_and_a_wider_spread():
+    rng = np.random.default_rng(0)
+    a = rng.normal(0.0, 1.0, (400, 2, 1))
+    assert equivalence_pvalues(a, a + 0.5, [1]).min() < 1e-6
+    assert equivalence_pvalues(a, a * 1.5, [1]).min() < 1e-6
+    b = rng.normal(0.0, 1.0, (400, 2, 1))
+    assert equivalence_pvalues(a, b, [1]).min() > FAMILY_ALPHA / 2
+
+
+def test_fast_equivalence_case_2_2():
+    """Default suite: fewer replicates, steps 50 and 150, one case."""
+    sc = load_scenario("paper/case-2-2")
+    n_bad, p_min, n = rejected(sc, 120, steps=(50, 150))
+    assert n_bad == 0, f"{n_bad} of {n} tests rejected (smallest p = {p_min:.3g})"
+
+
+def test_fast_equivalence_fails_with_a_delay_one_step_off():
+    sc = load_scenario("paper/case-2-2")
+    n_bad, p_min, n = rejected(sc, 120, steps=(50, 150), _delay_offset=1)
+    assert n_bad > 0, f"a delay one step off went unnoticed (smallest p = {p_min:.3g} of {n})"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [f"paper/{c}" for c in PAPER_CASES] + ["examples/custom-graph"])
+def test_equivalence(name):
+    sc = load_scenario(name)
+    if name == "examples/custom-graph":  # the non-cyclic factory with unequal delays
+        assert nx.is_directed_acyclic_graph(sc.factory.to_graph())
+        assert len(set(sc.transport.delays.tolist())) > 1
+    n_bad, p_min, n = rejected(sc, SLOW_REPLICATES)
+    assert n_bad == 0, f"{name}: {n_bad} of {n} tests rejected (smallest p = {p_min:.3g})"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper/case-2-3", "examples/custom-graph"])
+def test_equivalence_fails_with_a_delay_one_step_off(name):
+    n_bad, p_min, _ = rejected(load_scenario(name), SLOW_REPLICATES, _delay_offset=1)
+    assert n_bad > 0, f"{name}: a delay one step off went unnoticed (smallest p = {p_min:.3g})"

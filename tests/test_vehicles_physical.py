@@ -1,0 +1,139 @@
+"""What a physical floor adds: a finite fleet, lost dispatches, full buffers, breakdowns."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from swarmsim.scenario.loader import load_scenario
+from swarmsim.vehicles import simulate_vehicles
+
+#: Two-sided z for the statistical checks below (false alarm about 6e-5 each).
+Z = 4.0
+
+
+@pytest.fixture(scope="module")
+def case():
+    return load_scenario("paper/case-2-3")
+
+
+def physical(sc, **table):
+    return dataclasses.replace(sc, vehicles={"mode": "physical", **table})
+
+
+def test_small_fleet_lowers_the_transport_rate_and_is_reported(case):
+    small = simulate_vehicles(physical(case, fleet=2), replicates=4, seed=1).summary()
+    large = simulate_vehicles(physical(case, fleet=80), replicates=4, seed=1).summary()
+    # Each trip takes 5 steps, so 2 vehicles move at most 2/5 of a unit per step.
+    assert small["transport_rate"] <= 2 / 5 + 1e-12
+    assert small["transport_rate"] < large["transport_rate"]
+    assert small["lost_no_vehicle"] > 0
+    assert small["service_ratio"] < 0.5 < large["service_ratio"]
+    assert small["lost_dispatches"] == small["lost_no_vehicle"] + small["lost_empty"]
+    assert small["dispatch_fired"] == small["dispatched"] + small["lost_dispatches"]
+    assert small["utilisation"] > 0.8  # the little fleet is busy all the time
+    trips = simulate_vehicles(physical(case, fleet=2), replicates=1, seed=1).trips()
+    lost = trips[trips["kind"] == "lost"]
+    assert len(lost) > 0 and lost["arrive"].isna().all() and (lost["vehicle"] == -1).all()
+    assert set(lost["reason"]) <= {"no_vehicle", "empty"}
+
+
+def scarce(sc):
+    """Little stock: output buffers start empty, inputs small, product still ships from O^6."""
+    f = sc.factory.with_levels([1.0, 0.5, 2.0, 0.0, 1.0, 0.5], [0.0] * 6)
+    return dataclasses.replace(sc, factory=f, disturbances=())
+
+
+def test_empty_buffers_give_lost_dispatches_never_negative_stock():
+    # The consensus law has no dead zone: it fires on imbalances below one unit too.
+    sc = scarce(load_scenario("paper/case-2-1"))
+    phys = simulate_vehicles(physical(sc, fleet=40), replicates=4, seed=2)
+    s = phys.summary()
+    assert s["lost_empty"] > 0
+    assert phys.levels.min() >= 0.0
+    assert s["negative_stock_min"] == 0.0
+    assert s["refused"]["outflow"] > 0  # shipping O^6 could not always take its 0.05
+    assert np.abs(phys.ledger_error()).max() <= 1e-9
+    # The aggregate model, on the same input, lets stock go negative.
+    agg = simulate_vehicles(sc, replicates=4, seed=2)
+    assert agg.levels.min() < 0.0
+
+
+def test_reverse_trips_are_real(case):
+    res = simulate_vehicles(physical(case, fleet=40), replicates=1, seed=3)
+    trips = res.trips()
+    rev = trips[(trips["direction"] == -1) & (trips["kind"] == "loaded")]
+    assert len(rev) > 0
+    routes = case.factory.routes
+    # A reverse trip picks at the route's destination PP and delivers to its source PP.
+    assert (rev["origin"].to_numpy() == routes[rev["route"].to_numpy() - 1, 1] + 1).all()
+    assert (rev["destination"].to_numpy() == routes[rev["route"].to_numpy() - 1, 0] + 1).all()
+    assert "virtual" not in set(trips["kind"])
+
+
+def test_full_buffers_block(case):
+    # Input buffers hold one unit more than they start with: vehicles wait at full ones.
+    cap = [float(x) + 1.0 for x in case.factory.input_levels]
+    res = simulate_vehicles(physical(case, fleet=40, capacity={"input": cap}), replicates=2, seed=4)
+    s = res.summary()
+    assert s["state_fractions"]["blocked"] > 0
+    assert (res.levels[:, :, 0::2] <= np.array(cap) + 1e-9).all()
+    free = simulate_vehicles(physical(case, fleet=40), replicates=2, seed=4).summary()
+    assert free["state_fractions"]["blocked"] == 0
+
+
+def broken_fraction(mtbf: float, mttr: float, horizon: float) -> float:
+    """Mean over [0, T] of P(broken at t) for the two-state chain that starts working."""
+    lam, mu = 1.0 / mtbf, 1.0 / mttr
+    k = lam + mu
+    return lam / k * (1.0 - (1.0 - math.exp(-k * horizon)) / (k * horizon))
+
+
+def test_breakdowns_reduce_utilisation(case):
+    mtbf, mttr = 30.0, 20.0
+    ok = simulate_vehicles(physical(case, fleet=3), replicates=8, seed=5)
+    bd = simulate_vehicles(
+        physical(case, fleet=3, breakdowns={"mtbf": mtbf, "mttr": mttr}), replicates=8, seed=5
+    )
+    u_ok, u_bd = ok.summary()["utilisation"], bd.summary()["utilisation"]
+    want = broken_fraction(mtbf, mttr, case.steps)
+    assert u_ok > 0.8
+    assert u_bd < u_ok - want / 2
+    # Failures run in calendar time, whatever the vehicle does (no capacities here): the
+    # broken fraction per replicate matches the two-state chain.
+    per_rep = np.array([r.state_time["broken"] / (r.fleet * case.steps) for r in bd.runs])
+    se = per_rep.std(ddof=1) / math.sqrt(per_rep.size)
+    assert abs(per_rep.mean() - want) <= Z * se
+    events = bd.events()
+    assert {"breakdown", "repair"} <= set(events["kind"])
+    pos = bd.positions()
+    assert "broken" in set(pos["state"])
+
+
+def test_breakdown_check_can_fail(case):
+    # The same statistic rejects a wrong MTTR: the check has power.
+    bd = simulate_vehicles(
+        physical(case, fleet=3, breakdowns={"mtbf": 30.0, "mttr": 20.0}), replicates=8, seed=5
+    )
+    per_rep = np.array([r.state_time["broken"] / (r.fleet * case.steps) for r in bd.runs])
+    se = per_rep.std(ddof=1) / math.sqrt(per_rep.size)
+    assert abs(per_rep.mean() - broken_fraction(30.0, 5.0, case.steps)) > Z * se
+
+
+def test_positions_stay_on_the_floor(case):
+    res = simulate_vehicles(
+        physical(case, fleet=6, transit={"model": "distance", "jitter": 0.2}, speed=2.0), seed=6
+    )
+    pos = res.positions()
+    xy = case.factory.positions
+    assert pos["x"].between(xy[:, 0].min() - 1e-9, xy[:, 0].max() + 1e-9).all()
+    assert pos["y"].between(xy[:, 1].min() - 1e-9, xy[:, 1].max() + 1e-9).all()
+    assert len(pos) == 6 * (case.steps + 1)
+    moving = pos[pos["state"].isin(["loaded", "empty"])]
+    assert len(moving) > 0 and (moving["route"] > 0).all()
+    trips = res.trips()
+    done = trips[(trips["kind"] == "loaded") & trips["arrive"].notna()]
+    assert done["arrive"].sub(done["depart"]).nunique() > 10  # jittered, real-valued transits
