@@ -215,7 +215,7 @@ def _write(plan: _Plan, target: Path, name: str) -> None:
     rec.set_log_time_enabled(False)
     with atomic_path(target, suffix=".part.rrd") as tmp:
         try:
-            rec.save(tmp, default_blueprint=default_blueprint())
+            rec.save(tmp, default_blueprint=default_blueprint(plan.layout))
             rec.send_recording_name(name)
             _log_static(rec, plan)
             _log_series(rec, plan)
