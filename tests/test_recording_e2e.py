@@ -174,6 +174,8 @@ def test_vehicle_level_run_recorded(tmp_path, mode):
     kinds = set(tabs["events"]["kind"].astype(str))
     ev = table(path, "/events", "TextLog:text") if len(tabs["events"]) else None
     if ev is not None:
+        # lost dispatches are in events.parquet already: the trips' lost rows add nothing
+        assert ev.num_rows == len(tabs["events"])
         text = " ".join(v[0] for v in ev.column("TextLog:text").to_pylist())
         for kind in kinds:
             assert f"[{kind}]" in text
@@ -183,3 +185,13 @@ def test_vehicle_level_run_recorded(tmp_path, mode):
             table(path, "/factory/floor/vehicles", "Points2D:class_ids").column(1 + 1).to_pylist()
         )
         assert (cls == 4).any()  # some vehicle is drawn broken
+
+
+def test_swarmsim_run_vehicle_level_with_rerun(tmp_path):
+    out, rrd = tmp_path / "res", tmp_path / "veh.rrd"
+    args = ["run", "paper/case-2-3", "--model", "vehicle", "--steps", "40", "--out", str(out)]
+    assert main([*args, "--rerun", str(rrd), "-q"]) == 0
+    pos = table(rrd, "/factory/floor/vehicles", "Points2D:positions")
+    assert pos.num_rows == 40 * 4 + 1
+    n_vehicles = pd.read_parquet(out / "positions.parquet")["vehicle"].nunique()
+    assert {len(v) for v in pos.column("Points2D:positions").to_pylist()} == {n_vehicles}
