@@ -412,31 +412,58 @@ def test_unequal_gains_on_star4():
 def test_sparse_eigensolver_agrees_with_dense(monkeypatch, graph, h):
     f = make(graph, h)
     gamma = gamma_m_no_delay(f.h)
-    dense = network_condition(f.B, gamma)
-    dense_at = network_condition(f.B, gamma, 0.9 * dense.delta_min)
+    mat = network_matrix(f.B, gamma).toarray()
+    top = np.linalg.eigvalsh(mat)[-1]
+    # a non-uniform delta around delta_min exercises the general (smallest-eigenvalue) path
+    uneven = top * np.random.default_rng(0).uniform(0.95, 1.3, f.n_routes)
+    uneven_margin = np.linalg.eigvalsh(np.diag(uneven) - mat)[0]
+    for limit in (network.DENSE_LIMIT, 3):
+        monkeypatch.setattr(network, "DENSE_LIMIT", limit)
+        at_min = network_condition(f.B, gamma)
+        assert at_min.delta_min == pytest.approx(top, abs=1e-8)
+        assert abs(at_min.margin) <= 1e-8 and at_min.holds
+        low = network_condition(f.B, gamma, 0.9 * top)
+        assert low.margin == pytest.approx(-0.1 * top, abs=1e-8) and not low.holds
+        assert network_condition(f.B, gamma, uneven).margin == pytest.approx(
+            uneven_margin, abs=1e-8
+        )
+
+
+def test_sparse_path_on_cycles(monkeypatch, paper_cycle):
+    """On a cycle diag(delta_min) - B^T Gamma B is the zero matrix, on which ARPACK fails."""
     monkeypatch.setattr(network, "DENSE_LIMIT", 3)
-    sparse = network_condition(f.B, gamma)
-    sparse_at = network_condition(f.B, gamma, 0.9 * dense.delta_min)
-    assert sparse.delta_min == pytest.approx(dense.delta_min, abs=1e-8)
-    assert sparse.margin == pytest.approx(dense.margin, abs=1e-8)
-    assert sparse.holds
-    assert sparse_at.margin == pytest.approx(dense_at.margin, abs=1e-8)
-    assert not sparse_at.holds
+    net = network_condition(paper_cycle.B, np.full(6, gamma_m_no_delay(0.1)))
+    assert net.delta_min == pytest.approx(2 / 1.8, abs=EXACT_TOL) and net.margin == 0.0
+    h = np.linspace(0.1, 0.6, 6)
+    f = make(cycle(6), h)
+    g = gamma_m_no_delay(h)
+    low = network_condition(f.B, g, 1.0)
+    assert low.margin == pytest.approx(1.0 - max(g + np.roll(g, -1)), abs=EXACT_TOL)
+    monkeypatch.undo()
+    big = make(cycle(2000))  # M = 2000 > DENSE_LIMIT: the real sparse path
+    net = network_condition(big.B, np.full(2000, gamma_m_delay(0.1, 5)))
+    assert net.delta_min == pytest.approx(2.1024, abs=NOTES_TOL) and net.holds
 
 
 def test_sparse_eigensolver_over_many_random_factories(monkeypatch):
-    """With k = 1, ARPACK returned the second eigenvalue on about 1 in 6 of these."""
+    """With k = 1, ARPACK returned the second-smallest eigenvalue on about 1 in 6 of these."""
     misses = []
     for seed in range(40):
         n = 5 + 3 * seed
-        f = make(random_factory(n, seed=seed), np.random.default_rng(seed).uniform(0.05, 0.95, n))
+        rng = np.random.default_rng(seed)
+        f = make(random_factory(n, seed=seed), rng.uniform(0.05, 0.95, n))
         gamma = gamma_m_no_delay(f.h)
-        top = np.linalg.eigvalsh(network_matrix(f.B, gamma).toarray())[-1]
+        mat = network_matrix(f.B, gamma).toarray()
+        top = np.linalg.eigvalsh(mat)[-1]
+        # per-route delta at the bound on all routes but one: smallest eigenvalue near 0
+        delta = np.full(f.n_routes, top)
+        delta[rng.integers(f.n_routes)] *= 1.5
+        expected = np.linalg.eigvalsh(np.diag(delta) - mat)[0]
         monkeypatch.setattr(network, "DENSE_LIMIT", 3)
-        net = network_condition(f.B, gamma)
+        net = network_condition(f.B, gamma, delta)
         monkeypatch.undo()
-        if abs(net.delta_min - top) > 1e-8 or abs(net.margin) > 1e-8:
-            misses.append((seed, net.delta_min - top, net.margin))
+        if abs(net.delta_min - top) > 1e-8 or abs(net.margin - expected) > 1e-8:
+            misses.append((seed, net.delta_min - top, net.margin - expected))
     assert misses == []
 
 

@@ -20,7 +20,7 @@ __all__ = ["NetworkCondition", "network_condition", "network_matrix"]
 #: Above this many routes the extreme eigenvalues are found with ARPACK (eigsh).
 DENSE_LIMIT = 1500
 #: Number of extreme eigenvalues ARPACK is asked for; the extreme one of them is used.
-SPARSE_K = 6
+SPARSE_K = 3
 #: A margin above -MARGIN_TOL counts as holding (rounding of the eigen-solver).
 MARGIN_TOL = 1e-9
 
@@ -36,17 +36,28 @@ def _extreme_eig(mat: sp.spmatrix, which: str) -> float:
     if m <= DENSE_LIMIT:
         ev = np.linalg.eigvalsh(mat.toarray())
         return float(ev[-1] if which == "LA" else ev[0])
-    # With k = 1, ARPACK can settle on the second-largest eigenvalue when the top two are
-    # close (seen: a random 40-PP factory, gap 0.03, margin reported 0.031 instead of 0).
-    # Asking for a block of the SPARSE_K extreme eigenvalues with a wide Krylov space makes
-    # that miss far less likely; a fixed start vector makes the result reproducible.
+    diag = mat.diagonal()
+    if (mat - sp.diags(diag)).count_nonzero() == 0:
+        # No two routes share a buffer (cycle, line), or diag(delta) - B^T Gamma B is the zero
+        # matrix there at delta_min: the eigenvalues are the diagonal. ARPACK fails on the
+        # zero matrix ("starting vector is zero"), so this is not only a shortcut.
+        return float(diag.max() if which == "LA" else diag.min())
+    # ARPACK with k = 1 settled on a wrong eigenvalue for about 1 in 6 random factories when
+    # asked for the smallest one, which sits near 0 here (relative convergence test; seen:
+    # margin 0.031 or 0.17 reported instead of 0). So the smallest eigenvalue is found as
+    # c - lambda_max(c I - mat), with c a Gershgorin bound (c I - mat is PSD and its top
+    # eigenvalue is far from 0), from a block of SPARSE_K eigenvalues, with a fixed start
+    # vector so that the result is reproducible.
     k = min(SPARSE_K, m - 1)
     ncv = min(m, max(4 * k + 1, 40))
     v0 = np.random.default_rng(0).uniform(0.5, 1.5, size=m)
-    ev = spla.eigsh(
-        mat.astype(float), k=k, which=which, ncv=ncv, v0=v0, return_eigenvectors=False, tol=1e-10
-    )
-    return float(ev.max() if which == "LA" else ev.min())
+    mat = mat.astype(float)
+    shift = 0.0
+    if which == "SA":
+        shift = float(abs(mat).sum(axis=1).max())
+        mat = sp.identity(m, format="csr") * shift - mat
+    ev = spla.eigsh(mat, k=k, which="LA", ncv=ncv, v0=v0, return_eigenvectors=False, tol=1e-10)
+    return float(ev.max()) if which == "LA" else shift - float(ev.max())
 
 
 @dataclass(frozen=True)
@@ -93,5 +104,8 @@ def network_condition(B: sp.spmatrix, gamma: np.ndarray, delta: np.ndarray | flo
     m = mat.shape[0]
     dmin = _extreme_eig(mat, "LA")
     d = np.full(m, dmin) if delta is None else np.broadcast_to(np.asarray(delta, dtype=float), (m,)).copy()
-    margin = _extreme_eig(sp.diags(d) - mat, "SA")
+    # Uniform delta: lambda_min(delta I - M) = delta - lambda_max(M) exactly, which spares a
+    # second eigen-solve (near 0 at delta_min, where iterative solvers struggle most).
+    uniform = bool(np.all(d == d[0]))
+    margin = float(d[0] - dmin) if uniform else _extreme_eig(sp.diags(d) - mat, "SA")
     return NetworkCondition(dmin, float(2 * np.max(gamma)), margin, d)
