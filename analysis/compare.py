@@ -1,0 +1,467 @@
+"""Vehicle level vs aggregate model: where does the aggregate model stop predicting the floor?
+
+:func:`compare_models` runs ensembles of both models on one scenario and measures how far the
+vehicle level departs: per buffer and step the standardized mean difference (SMD, Cohen's d
+with a floor on the pooled standard deviation so that two nearly frozen ensembles a hair apart
+do not count as far apart), and two-sample Kolmogorov-Smirnov tests per buffer at chosen steps
+(Bonferroni over steps and buffers at family-wise rate ``KS_ALPHA``). Verdict: ``agrees`` when no
+KS test rejects and the largest |SMD| is within noise (as a z statistic, Bonferroni over every
+step and buffer at ``KS_ALPHA``); otherwise ``departs``, with where. |SMD| >= ``SMD_LARGE`` is
+called a large departure (Cohen), >= 0.2 medium.
+
+:func:`physical_sweep` varies one property of a physical floor at a time (fleet size, buffer
+capacity, transit variability, breakdowns) from a baseline and tabulates the departure from
+the aggregate model, with the floor's own figures (lost dispatches, utilisation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from analysis import metrics as mt
+from analysis.stats import standardized_mean_difference
+from swarmsim.aggregate import simulate_aggregate
+from swarmsim.scenario.model import Scenario
+
+__all__ = [
+    "KS_ALPHA",
+    "SMD_LARGE",
+    "Comparison",
+    "compare_levels",
+    "compare_models",
+    "physical_sweep",
+    "sweep_figure",
+]
+
+#: Family-wise false-alarm rate of the KS tests (Bonferroni over steps and buffers).
+KS_ALPHA = 0.01
+#: |SMD| at or above this is a large departure (Cohen's convention).
+SMD_LARGE = 0.5
+#: Floor of the pooled standard deviation in the SMD, units of material.
+SD_FLOOR = 0.1
+#: Default steps of the KS tests.
+KS_STEPS = (50, 150, 300)
+#: Quantiles of the bands.
+BAND = (0.05, 0.95)
+
+
+def _smd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(T+1, 2N)`` SMD of ``(R, T+1, 2N)`` ensembles with the pooled sd floored at SD_FLOOR."""
+    d = standardized_mean_difference(a, b, axis=0)
+    diff = a.mean(axis=0) - b.mean(axis=0)
+    # Where the pooled sd is below the floor, divide by the floor instead.
+    na, nb = a.shape[0], b.shape[0]
+    pooled = np.sqrt(
+        ((na - 1) * a.var(axis=0, ddof=1) + (nb - 1) * b.var(axis=0, ddof=1)) / (na + nb - 2)
+    )
+    return np.where(pooled < SD_FLOOR, diff / SD_FLOOR, d)
+
+
+@dataclass
+class Comparison:
+    """Result of comparing two ensembles of the same scenario.
+
+    Attributes
+    ----------
+    verdict:
+        ``agrees`` or ``departs``.
+    reason:
+        One line with the numbers behind the verdict.
+    max_smd:
+        Largest |SMD| over steps and buffers, with ``where`` (step, pp, buffer).
+    ks:
+        One row per (step, pp, buffer): ``statistic``, ``p``, ``rejected`` (Bonferroni).
+    bands:
+        Tidy ``model, step, pp, buffer, mean, q05, q95``.
+    smd:
+        ``(T+1, 2N)`` SMD (vehicle minus aggregate).
+    """
+
+    scenario: str
+    labels: tuple[str, str]
+    replicates: tuple[int, int]
+    verdict: str
+    reason: str
+    max_smd: float
+    where: dict[str, Any]
+    ks: pd.DataFrame
+    bands: pd.DataFrame
+    smd: np.ndarray
+    metrics: pd.DataFrame
+    extra: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "models": list(self.labels),
+            "replicates": list(self.replicates),
+            "verdict": self.verdict,
+            "reason": self.reason,
+            "max_abs_smd": self.max_smd,
+            "max_abs_smd_at": self.where,
+            "smd_large": SMD_LARGE,
+            "ks_alpha": KS_ALPHA,
+            "ks_tests": len(self.ks),
+            "ks_rejected": int(self.ks["rejected"].sum()),
+            "ks_min_p": float(self.ks["p"].min()),
+            "metrics": self.metrics.to_dict(orient="records"),
+            **self.extra,
+        }
+
+    def figure(self) -> bytes:
+        """Per buffer: both ensembles' mean and 5-95% band over time (PNG bytes)."""
+        return _bands_figure(self)
+
+
+def _bands(levels: np.ndarray, label: str) -> pd.DataFrame:
+    t1, nb = levels.shape[1:]
+    mean = levels.mean(axis=0)
+    lo, hi = np.quantile(levels, BAND, axis=0)
+    step, row = np.meshgrid(np.arange(t1), np.arange(nb), indexing="ij")
+    return pd.DataFrame(
+        {
+            "model": label,
+            "step": step.ravel(),
+            "pp": row.ravel() // 2 + 1,
+            "buffer": np.where(row.ravel() % 2 == 0, "input", "output"),
+            "mean": mean.ravel(),
+            "q05": lo.ravel(),
+            "q95": hi.ravel(),
+        }
+    )
+
+
+def compare_levels(
+    name: str,
+    a: np.ndarray,
+    b: np.ndarray,
+    labels: tuple[str, str] = ("vehicle", "aggregate"),
+    ks_steps: Sequence[int] = KS_STEPS,
+    disturbance_steps: Sequence[int] = (),
+) -> Comparison:
+    """Compare ensembles ``a`` and ``b`` (``(R, T+1, 2N)`` levels, units of material)."""
+    a, b = mt.as_levels(a), mt.as_levels(b)
+    if a.shape[1:] != b.shape[1:]:
+        raise ValueError(f"ensembles differ in shape: {a.shape} vs {b.shape}")
+    t_end = a.shape[1] - 1
+    steps = sorted({min(int(s), t_end) for s in ks_steps})
+    smd = _smd(a, b)
+    k = np.unravel_index(int(np.argmax(np.abs(smd))), smd.shape)
+    where = {
+        "step": int(k[0]),
+        "pp": int(k[1] // 2 + 1),
+        "buffer": "input" if k[1] % 2 == 0 else "output",
+    }
+    max_smd = float(np.abs(smd[k]))
+    mdiff = np.abs(a.mean(axis=0) - b.mean(axis=0))
+    max_diff = float(mdiff.max())
+    rows = []
+    for s in steps:
+        for j in range(a.shape[2]):
+            res = stats.ks_2samp(a[:, s, j], b[:, s, j])
+            rows.append(
+                {
+                    "step": s,
+                    "pp": j // 2 + 1,
+                    "buffer": "input" if j % 2 == 0 else "output",
+                    "statistic": float(res.statistic),
+                    "p": float(res.pvalue),
+                }
+            )
+    ks = pd.DataFrame(rows)
+    ks["rejected"] = ks["p"] < KS_ALPHA / len(ks)
+    per_a = mt.run_metrics(a, disturbance_steps=disturbance_steps)
+    per_b = mt.run_metrics(b, disturbance_steps=disturbance_steps)
+    met = mt.ensemble_table(per_a).assign(model=labels[0])
+    met = pd.concat([met, mt.ensemble_table(per_b).assign(model=labels[1])], ignore_index=True)
+    n_rej = int(ks["rejected"].sum())
+    at = f"step {where['step']}, PP {where['pp']} {where['buffer']}"
+    # The largest SMD as a test statistic over every (step, buffer): z = SMD sqrt(Ra Rb / (Ra + Rb)),
+    # Bonferroni over all of them at KS_ALPHA (steps where both ensembles are constant excluded).
+    ra, rb = a.shape[0], b.shape[0]
+    z_max = max_smd * np.sqrt(ra * rb / (ra + rb))
+    n_tests = int(np.count_nonzero(np.abs(smd) > 0)) or 1
+    z_crit = float(stats.norm.isf(KS_ALPHA / (2 * n_tests)))
+    size = "large" if max_smd >= SMD_LARGE else ("medium" if max_smd >= 0.2 else "small")
+    if n_rej == 0 and z_max <= z_crit:
+        verdict = "agrees"
+        reason = (
+            f"no KS test rejects ({len(ks)} tests at steps {steps}, family-wise {KS_ALPHA}); largest |SMD| "
+            f"{max_smd:.3f} ({size}; {at}) within noise (z {z_max:.2f} <= {z_crit:.2f})"
+        )
+    else:
+        verdict = "departs"
+        worst = ks.loc[ks["p"].idxmin()]
+        reason = (
+            f"{n_rej} of {len(ks)} KS tests reject (smallest p {worst.p:.2g} at step {worst.step}, PP "
+            f"{worst.pp} {worst.buffer}); largest |SMD| {max_smd:.3f} ({size}; {at}; z {z_max:.2f} vs "
+            f"{z_crit:.2f}); largest mean difference {max_diff:.3g} units of material"
+        )
+    bands = pd.concat([_bands(a, labels[0]), _bands(b, labels[1])], ignore_index=True)
+    extra = {"max_abs_mean_difference": max_diff, "mean_abs_mean_difference": float(mdiff.mean())}
+    return Comparison(
+        name,
+        labels,
+        (a.shape[0], b.shape[0]),
+        verdict,
+        reason,
+        max_smd,
+        where,
+        ks,
+        bands,
+        smd,
+        met,
+        extra,
+    )
+
+
+def compare_models(
+    scenario: Scenario,
+    replicates: int = 400,
+    seed: int | None = None,
+    *,
+    mode: str | None = None,
+    steps: int | None = None,
+    ks_steps: Sequence[int] = KS_STEPS,
+    vehicles: dict[str, Any] | None = None,
+    simulate_vehicles: Callable[..., Any] | None = None,
+) -> Comparison:
+    """Ensembles of the vehicle level (``mode`` or the scenario's) and the aggregate model.
+
+    ``vehicles`` replaces the scenario's ``[vehicles]`` table (raw keys, validated by the
+    vehicle level). The two ensembles use different seeds' children of the same root, as
+    independent samples must.
+    """
+    if simulate_vehicles is None:
+        from swarmsim.vehicles import simulate_vehicles
+    sc = scenario if vehicles is None else dataclasses.replace(scenario, vehicles=dict(vehicles))
+    seed = scenario.seed if seed is None else int(seed)
+    agg = simulate_aggregate(sc, replicates, seed=seed, steps=steps, detail=())
+    kw: dict[str, Any] = {"detail": ()}
+    if mode is not None:
+        kw["mode"] = mode
+    veh = simulate_vehicles(sc, replicates, seed=seed + 1, steps=steps, **kw)
+    ds = sorted({d.step for d in sc.disturbances})
+    label = f"vehicle ({getattr(veh, 'mode', mode or 'aggregate')})"
+    cmp = compare_levels(
+        sc.name, np.asarray(veh.levels), agg.levels, (label, "aggregate"), ks_steps, ds
+    )
+    if hasattr(veh, "summary"):
+        s = veh.summary()
+        cmp.extra["vehicle_summary"] = {
+            k: s.get(k)
+            for k in (
+                "mode",
+                "fleet",
+                "lost_dispatches",
+                "utilisation",
+                "transport_rate",
+                "requested_rate",
+                "service_ratio",
+                "negative_stock_min",
+            )
+        }
+    return cmp
+
+
+def _bands_figure(cmp: Comparison) -> bytes:
+    nb = int(cmp.bands["pp"].max()) * 2
+    cols = min(4, nb)
+    rows = int(np.ceil(nb / cols))
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(3.6 * cols, 2.6 * rows + 0.8),
+        sharex=True,
+        squeeze=False,
+        layout="constrained",
+    )
+    colours = {cmp.labels[0]: "tab:orange", cmp.labels[1]: "tab:blue"}
+    for j in range(nb):
+        ax = axes[j // cols, j % cols]
+        pp, buf = j // 2 + 1, "input" if j % 2 == 0 else "output"
+        for model, grp in cmp.bands[(cmp.bands.pp == pp) & (cmp.bands.buffer == buf)].groupby(
+            "model", sort=False
+        ):
+            ax.fill_between(grp.step, grp.q05, grp.q95, color=colours[model], alpha=0.2, lw=0)
+            ax.plot(
+                grp.step,
+                grp["mean"],
+                color=colours[model],
+                lw=1.1,
+                label=f"{model}: mean, 5-95% band",
+            )
+        ax.set_title(f"PP{pp} {buf}", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        if j % cols == 0:
+            ax.set_ylabel("level (units of material)", fontsize=8)
+        if j // cols == rows - 1:
+            ax.set_xlabel("time (control steps)", fontsize=8)
+    for j in range(nb, rows * cols):
+        axes[j // cols, j % cols].axis("off")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=9)
+    fig.suptitle(
+        f"{cmp.scenario}: {cmp.verdict} (largest |SMD| {cmp.max_smd:.2f}; R = {cmp.replicates[0]} "
+        f"vs {cmp.replicates[1]})",
+        fontsize=11,
+    )
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def default_sweep(scenario: Scenario, auto_fleet: int) -> list[tuple[str, Any, dict[str, Any]]]:
+    """One-factor-at-a-time variants of a physical floor: (factor, value, [vehicles] keys)."""
+    base_levels = np.concatenate([scenario.factory.input_levels, scenario.factory.output_levels])
+    d = int(max(scenario.transport.delays.max(initial=0), 1))
+    out: list[tuple[str, Any, dict[str, Any]]] = [("baseline", "auto fleet", {})]
+    for v in sorted({max(1, auto_fleet // k) for k in (2, 4, 8)}, reverse=True):
+        out.append(("fleet", v, {"fleet": v}))
+    # Capacities near the consensus level (where they bind), never below a buffer's initial level.
+    mean = float(base_levels.mean())
+    for c in (1.4 * mean, 1.15 * mean):
+        cap = {
+            "input": [round(max(float(v), c), 1) for v in scenario.factory.input_levels],
+            "output": [round(max(float(v), c), 1) for v in scenario.factory.output_levels],
+        }
+        out.append(("capacity", f"{c:.0f} units", {"capacity": cap}))
+    for k in (1, 2, 4):
+        out.append(
+            (
+                "transit spread",
+                f"{max(1, d - k)}-{d + k}",
+                {"transit": {"model": "trip", "min": max(1, d - k), "max": d + k}},
+            )
+        )
+    for mtbf, mttr in ((200.0, 10.0), (50.0, 20.0)):
+        out.append(
+            (
+                "breakdowns",
+                f"mtbf {mtbf:g}, mttr {mttr:g}",
+                {"breakdowns": {"mtbf": mtbf, "mttr": mttr}},
+            )
+        )
+    return out
+
+
+def physical_sweep(
+    scenario: Scenario,
+    replicates: int = 100,
+    seed: int | None = None,
+    *,
+    steps: int | None = None,
+    variants: list[tuple[str, Any, dict[str, Any]]] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> pd.DataFrame:
+    """One row per variant of a physical floor: departure from the aggregate model (largest
+    |SMD|, KS rejections), fluctuation of both, and the floor's lost dispatches, utilisation
+    and realized transport rate."""
+    from swarmsim.vehicles import simulate_vehicles
+
+    seed = scenario.seed if seed is None else int(seed)
+    agg = simulate_aggregate(scenario, replicates, seed=seed, steps=steps, detail=())
+    ds = sorted({d.step for d in scenario.disturbances})
+    base = {k: v for k, v in dict(scenario.vehicles).items() if k not in ("mode",)}
+    base["mode"] = "physical"
+    if variants is None:
+        probe = simulate_vehicles(
+            dataclasses.replace(scenario, vehicles=base), 1, seed=seed, steps=1, detail=()
+        )
+        variants = default_sweep(scenario, int(probe.summary()["fleet"]))
+    rows = []
+    for factor, value, keys in variants:
+        if progress:
+            progress(f"{factor} = {value}")
+        sc = dataclasses.replace(scenario, vehicles={**base, **keys})
+        veh = simulate_vehicles(sc, replicates, seed=seed + 1, steps=steps, detail=())
+        cmp = compare_levels(
+            scenario.name,
+            np.asarray(veh.levels),
+            agg.levels,
+            ("physical", "aggregate"),
+            disturbance_steps=ds,
+        )
+        s = veh.summary()
+        fl = cmp.metrics.set_index(["model", "metric"])["mean"]
+        rows.append(
+            {
+                "factor": factor,
+                "value": str(value),
+                "verdict": cmp.verdict,
+                "max_abs_smd": cmp.max_smd,
+                "max_smd_step": cmp.where["step"],
+                "max_abs_mean_difference": cmp.extra["max_abs_mean_difference"],
+                "mean_abs_mean_difference": cmp.extra["mean_abs_mean_difference"],
+                "ks_rejected": int(cmp.ks["rejected"].sum()),
+                "ks_tests": len(cmp.ks),
+                "fluctuation_physical": float(fl[("physical", "fluctuation")]),
+                "fluctuation_aggregate": float(fl[("aggregate", "fluctuation")]),
+                "spread_final_physical": float(fl[("physical", "spread_final")]),
+                "spread_final_aggregate": float(fl[("aggregate", "spread_final")]),
+                "fleet": s.get("fleet"),
+                "lost_dispatches_per_replicate": (s.get("lost_dispatches") or 0) / replicates,
+                "service_ratio": s.get("service_ratio"),
+                "utilisation": s.get("utilisation"),
+                "transport_rate": s.get("transport_rate"),
+                "requested_rate": s.get("requested_rate"),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def sweep_figure(table: pd.DataFrame, title: str) -> bytes:
+    """Per factor: the largest difference of the ensemble means from the aggregate model (units of
+    material) and the lost dispatches, for the baseline and each variant (PNG bytes)."""
+    factors = [f for f in dict.fromkeys(table.factor) if f != "baseline"]
+    base = table[table.factor == "baseline"].assign(value="baseline")
+    fig, axes = plt.subplots(
+        1, len(factors), figsize=(4.2 * len(factors), 4.4), squeeze=False, layout="constrained"
+    )
+    twins = []
+    for ax, factor in zip(axes[0], factors, strict=True):
+        grp = pd.concat([base, table[table.factor == factor]])
+        x = np.arange(len(grp))
+        ax.bar(
+            x - 0.2,
+            grp.max_abs_mean_difference,
+            width=0.4,
+            color="tab:red",
+            label="largest |mean difference| from the aggregate model",
+        )
+        ax.set_xticks(x, grp.value, rotation=25, ha="right", fontsize=8)
+        ax.set_ylabel("largest |mean difference| (units of material)", fontsize=8)
+        ax.set_xlabel(factor)
+        ax2 = ax.twinx()
+        ax2.bar(
+            x + 0.2,
+            grp.lost_dispatches_per_replicate,
+            width=0.4,
+            color="tab:grey",
+            label="lost dispatches per replicate",
+        )
+        ax2.set_ylabel("lost dispatches per replicate", fontsize=8)
+        twins.append(ax2)
+        ax.grid(True, axis="y", alpha=0.3)
+    h1, l1 = axes[0, 0].get_legend_handles_labels()
+    h2, l2 = twins[0].get_legend_handles_labels()
+    fig.legend(h1 + h2, l1 + l2, loc="outside lower center", ncol=2, fontsize=9)
+    fig.suptitle(title, fontsize=11)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
