@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import swarmsim.theory.network as network
 from swarmsim.factory import Factory, cycle, grid, random_factory, star
@@ -465,6 +467,36 @@ def test_sparse_eigensolver_over_many_random_factories(monkeypatch):
         if abs(net.delta_min - top) > 1e-8 or abs(net.margin - expected) > 1e-8:
             misses.append((seed, net.delta_min - top, net.margin - expected))
     assert misses == []
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.integers(3, 60),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(["random", "star", "grid", "cycle"]),
+    st.floats(0.8, 1.5),
+)
+def test_sparse_and_dense_paths_agree(n, seed, kind, spread):
+    rng = np.random.default_rng(seed)
+    graph = {
+        "random": lambda: random_factory(n, seed=seed),
+        "star": lambda: star(n),
+        "grid": lambda: grid(n),
+        "cycle": lambda: cycle(n),
+    }[kind]()
+    f = make(graph, rng.uniform(0.02, 0.98, n))
+    gamma = gamma_m_no_delay(f.h)
+    mat = network_matrix(f.B, gamma).toarray()
+    top = np.linalg.eigvalsh(mat)[-1]
+    delta = top * rng.uniform(min(1.0, spread), max(1.0, spread), f.n_routes)
+    expected = np.linalg.eigvalsh(np.diag(delta) - mat)[0]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(network, "DENSE_LIMIT", 1)
+        net = network_condition(f.B, gamma, delta)
+        at_min = network_condition(f.B, gamma)
+    assert net.delta_min == pytest.approx(top, abs=1e-8)
+    assert net.margin == pytest.approx(expected, abs=1e-8)
+    assert abs(at_min.margin) <= 1e-8
 
 
 @pytest.mark.slow
