@@ -469,9 +469,13 @@ def test_fresh_recording_id_and_stored_blueprint(tmp_path, cyc4):
             {"events_frame": pd.DataFrame({"time": [99.0], "kind": ["repair"], "text": ["x"]})},
             "time",
         ),
+        ({"routes_frame": "ROUTES", "delays": [1, 2.5, 1, 1]}, "delays"),
+        ({"routes_frame": "ROUTES", "delays": [1, 1]}, "delays"),
     ],
 )
-def test_bad_input_names_the_key(tmp_path, cyc4, kwargs, key):
+def test_bad_input_names_the_key(tmp_path, cyc4, routes_frame, kwargs, key):
+    if isinstance(kwargs.get("routes_frame"), str):  # placeholder for the fixture
+        kwargs = {**kwargs, "routes_frame": routes_frame}
     args = {"factory": cyc4, "levels": synthetic_levels(T, 8), "steps": T, **kwargs}
     with pytest.raises(RecordingError) as err:
         record_run(tmp_path / "bad.rrd", **args)

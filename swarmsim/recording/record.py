@@ -145,10 +145,18 @@ def record_run(
             check_frame(trips_frame, "trips", TRIP_COLUMNS), ticks, plan.layout
         )
     elif plan.u_a is not None:
-        route_delays = factory.route_delays if delays is None else np.asarray(delays)
-        if route_delays.shape != (factory.n_routes,) or (route_delays < 0).any():
+        route_delays = factory.route_delays if delays is None else np.asarray(delays, dtype=float)
+        if (
+            route_delays.shape != (factory.n_routes,)
+            or not np.isfinite(route_delays).all()
+            or (route_delays < 0).any()
+            or (route_delays != np.round(route_delays)).any()
+        ):
             raise RecordingError(
-                "record_run", "delays", route_delays.tolist(), f"{factory.n_routes} delays >= 0"
+                "record_run",
+                "delays",
+                np.asarray(route_delays).tolist(),
+                f"{factory.n_routes} whole numbers of steps >= 0, one per route",
             )
         plan.transit = transit_points(
             np.nan_to_num(plan.u_a), route_delays, ticks, sps, plan.layout
