@@ -103,7 +103,9 @@ def test_run_metrics_and_ensemble_table():
     assert list(per.columns) == ["replicate", *m.METRICS, "recovery_150"]
     table = m.ensemble_table(m.run_metrics(lv, disturbance_steps=[150]))
     row = table.set_index("metric").loc["fluctuation"]
-    per_rep = np.array([[lv[r, 250:301, k].std() for k in range(4)] for r in range(30)]).mean(axis=1)
+    per_rep = np.array([[lv[r, 250:301, k].std() for k in range(4)] for r in range(30)]).mean(
+        axis=1
+    )
     assert row["mean"] == pytest.approx(per_rep.mean())
     assert row.ci_low < per_rep.mean() < row.ci_high
     assert row.n == 30
