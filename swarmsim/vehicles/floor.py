@@ -145,6 +145,10 @@ class Floor:
         self.sens = [0.0] * nb  # published sensors y, per buffer row
         self.u_acc = [0.0] * nb  # u^i of the current step: [2i] toward I^i, [2i+1] -(out of O^i)
         self.uc = [0.0] * self.m  # latest guidance per route
+        # Expected pick-ups per step at each PP under the latest guidance: u_c > 0 of its
+        # outbound routes plus -u_c > 0 of its inbound ones (kept up to date when tracked).
+        self.demand = [0.0] * self.n
+        self.track_demand = False
         self.unif: list[float] = []
         self._unif_block: list[list[float]] = []
         self.t = 0
@@ -240,13 +244,24 @@ class Floor:
     def _route(self, e: int):
         s_row, d_row = 2 * self.src[e] + 1, 2 * self.dst[e]
         g = self.guidance[e]
-        sens, uc = self.sens, self.uc
+        sens, uc, demand = self.sens, self.uc, self.demand
+        s, d = self.src[e], self.dst[e]
         counts = self.counts
         dispatch = self.dispatch
         detailed = self.detailed
         while True:
             yield self.control_evt
             u = g(sens[s_row] - sens[d_row])
+            if self.track_demand:
+                old = uc[e]
+                if old > 0.0:
+                    demand[s] -= old
+                elif old < 0.0:
+                    demand[d] += old
+                if u > 0.0:
+                    demand[s] += u
+                elif u < 0.0:
+                    demand[d] -= u
             uc[e] = u
             a = 0
             if u > 0.0:

@@ -37,8 +37,7 @@ import math
 from collections import deque
 from functools import partial
 
-import simpy
-
+from swarmsim.vehicles.buffer import Buffer
 from swarmsim.vehicles.floor import (
     BLOCKED,
     BROKEN,
@@ -57,6 +56,9 @@ __all__ = ["PhysicalFloor"]
 #: (``simpy.Container`` rejects amounts <= 0).
 EPS = 1e-15
 BLOCK = 1024
+#: Demand differences below this (expected pick-ups per step) count as none: the demand
+#: is updated incrementally and carries rounding.
+DEMAND_EPS = 1e-9
 _BREAK = object()
 _MOVE = object()
 
@@ -140,12 +142,21 @@ class _Vehicle(VehicleBase):
                 yield from self._relocate(self.at, order[1], order[2])
                 continue
             e, _a, dur, row, origin, dest, drop_row = order
-            yield from self._travel(origin, dest, dur, S_LOADED, e + 1)
-            put = cont[drop_row].put(1)
-            if not put.triggered:  # drop buffer full: wait for room
+            if self.next_fail == math.inf:  # no breakdowns: the plain drive, inlined
+                ax, ay = fl.pos[origin]
+                bx, by = fl.pos[dest]
+                self.set_state(S_LOADED, env.now, ax, ay, bx, by, e + 1)
+                if dur > 0:
+                    yield env.timeout(dur)
+            else:
+                yield from self._travel(origin, dest, dur, S_LOADED, e + 1)
+            buf = cont[drop_row]
+            if buf.room() >= 1.0:
+                buf.add_now(1.0)
+            else:  # drop buffer full: wait in its put queue for room
                 x, y = fl.pos[dest]
                 self.set_state(BLOCKED, env.now, x, y, x, y, e + 1)
-                yield put
+                yield buf.put(1)
             fl.carried -= 1
             row[7] = env.now
             self.at = dest
@@ -155,6 +166,30 @@ class _Vehicle(VehicleBase):
             target = fl.next_stop(dest)
             if target is None:
                 fl.park(self, dest)
+            elif self.next_fail == math.inf:  # the empty leg, inlined (the common case)
+                j, e = target
+                now = env.now
+                row = [
+                    self.id,
+                    e + 1,
+                    dest + 1,
+                    j + 1,
+                    1 if fl.src[e] == dest else -1,
+                    EMPTY,
+                    now,
+                    math.nan,
+                    "",
+                ]
+                fl.trips.append(row)
+                ax, ay = fl.pos[dest]
+                bx, by = fl.pos[j]
+                self.set_state(S_EMPTY, now, ax, ay, bx, by, e + 1)
+                dur = fl.transit.trip(e)
+                if dur > 0:
+                    yield env.timeout(dur)
+                row[7] = env.now
+                fl.incoming[j] -= 1
+                fl.park(self, j)
             else:
                 yield from self._relocate(dest, *target)
 
@@ -165,7 +200,15 @@ class _Vehicle(VehicleBase):
         direction = 1 if fl.src[e] == k else -1
         row = [self.id, e + 1, k + 1, j + 1, direction, EMPTY, env.now, math.nan, ""]
         fl.trips.append(row)
-        yield from self._travel(k, j, fl.transit.trip(e), S_EMPTY, e + 1)
+        dur = fl.transit.trip(e)
+        if self.next_fail == math.inf:
+            ax, ay = fl.pos[k]
+            bx, by = fl.pos[j]
+            self.set_state(S_EMPTY, env.now, ax, ay, bx, by, e + 1)
+            if dur > 0:
+                yield env.timeout(dur)
+        else:
+            yield from self._travel(k, j, dur, S_EMPTY, e + 1)
         row[7] = env.now
         fl.incoming[j] -= 1
         fl.park(self, j)
@@ -181,10 +224,9 @@ class PhysicalFloor(Floor):
         for i in range(self.n):
             cap.extend([float(cfg.capacity_input[i]), float(cfg.capacity_output[i])])
         self.cap = cap
-        self.cont = [
-            simpy.Container(env, capacity=c, init=x) for c, x in zip(cap, self.x0, strict=True)
-        ]
+        self.cont = [Buffer(env, capacity=c, init=x) for c, x in zip(cap, self.x0, strict=True)]
         self.bd = cfg.breakdowns is not None
+        self.track_demand = True
         if self.bd:
             self.draw_fail = _Draws(self.rng["breakdown"], cfg.breakdowns.mtbf)
             self.draw_repair = _Draws(self.rng["breakdown"], cfg.breakdowns.mttr)
@@ -226,16 +268,14 @@ class PhysicalFloor(Floor):
         """Put or take up to ``amount`` at ``row``; return what was applied."""
         c = self.cont[row]
         if amount > 0:
-            if c.put_queue:  # a vehicle waits to drop here: it is first in line
-                return 0.0
-            amount = min(amount, self.cap[row] - c.level)
+            amount = min(amount, c.room())
             if amount > EPS:
-                c.put(amount)
+                c.add_now(amount)
                 return amount
         elif amount < 0:
             amount = -min(-amount, c.level)
             if amount < -EPS:
-                c.get(-amount)
+                c.take_now(-amount)
                 return amount
         return 0.0
 
@@ -247,20 +287,19 @@ class PhysicalFloor(Floor):
     def produce(self, i: int, xi: float, xo: float) -> None:
         rin, rout = 2 * i, 2 * i + 1
         p = self.h[i] * (xi - xo)
-        cont, cap = self.cont, self.cap
+        cont = self.cont
         # Material only enters a buffer nobody waits at: a vehicle blocked at a full buffer
-        # is first in line (``simpy.Container`` serves its puts in order), so production
-        # into that buffer waits too.
+        # is first in line (``Buffer.room`` is 0), so production into that buffer waits too.
         if p > 0:
-            p = min(p, cap[rout] - xo)
-            if p > EPS and not cont[rout].put_queue:
-                cont[rin].get(p)
-                cont[rout].put(p)
+            p = min(p, cont[rout].room())
+            if p > EPS:
+                cont[rin].take_now(p)
+                cont[rout].add_now(p)
         elif p < 0:
-            q = min(-p, cap[rin] - xi)
-            if q > EPS and not cont[rin].put_queue:
-                cont[rout].get(q)
-                cont[rin].put(q)
+            q = min(-p, cont[rin].room())
+            if q > EPS:
+                cont[rout].take_now(q)
+                cont[rin].add_now(q)
         flow = self.flow
         for row in (rin, rout):
             r = flow[row]
@@ -291,30 +330,18 @@ class PhysicalFloor(Floor):
         self.pools[v.at].remove(v)
         v.wake.succeed(_BREAK)
 
-    def demand(self, k: int) -> float:
-        """Expected pick-ups per step at PP ``k`` under the latest guidance: ``u_c > 0`` of
-        its outbound routes and ``-u_c > 0`` of its inbound routes."""
-        uc = self.uc
-        total = 0.0
-        for e in self.out_routes[k]:
-            if uc[e] > 0:
-                total += uc[e]
-        for e in self.in_routes[k]:
-            if uc[e] < 0:
-                total -= uc[e]
-        return total
-
     def unmet(self, k: int) -> float:
-        """Demand at PP ``k`` not covered by the vehicles parked there or driving there."""
-        return self.demand(k) - len(self.pools[k]) - self.incoming[k]
+        """Demand at PP ``k`` (:attr:`Floor.demand`) not covered by the vehicles parked there
+        or driving there."""
+        return self.demand[k] - len(self.pools[k]) - self.incoming[k]
 
     def next_stop(self, k: int) -> tuple[int, int] | None:
         """Where a vehicle that just dropped at PP ``k`` goes: None to park at ``k`` (its
         demand is not covered, or no neighbour needs a vehicle more), else ``(j, route)``:
         the neighbour with the largest uncovered demand."""
-        if self.unmet(k) > 0:
+        if self.unmet(k) > DEMAND_EPS:
             return None
-        best, best_gap = None, 0.0
+        best, best_gap = None, DEMAND_EPS
         for j, e in self.neighbours[k]:
             gap = self.unmet(j)
             if gap > best_gap:
@@ -327,7 +354,7 @@ class PhysicalFloor(Floor):
         """PP ``k`` lacked a vehicle: call one from a neighbour with more parked than needed."""
         for j, e in self.neighbours[k]:
             pool = self.pools[j]
-            if pool and self.unmet(j) < 0:
+            if pool and self.unmet(j) < -DEMAND_EPS:
                 v = pool.pop()
                 v.token += 1
                 self.incoming[k] += 1
@@ -351,7 +378,7 @@ class PhysicalFloor(Floor):
             return
         v = pool.popleft()
         v.token += 1
-        c.get(1)
+        c.take_now(1.0)
         self.carried += 1
         self.net_dispatched(e, a)
         row = [v.id, e + 1, pick_pp + 1, drop_pp + 1, a, LOADED, self.env.now, math.nan, ""]

@@ -1,0 +1,296 @@
+"""Benchmarks of the vehicle level (``swarmsim bench``; not timed tests).
+
+In one run:
+
+(a) the bare SimPy floor: one process doing ``yield env.timeout(1)`` 10^6 times, events/s;
+(b) a plain SimPy shuttle ring written here: V vehicles carry units station to station around
+    6 stations (``simpy.Container`` stations that never run dry), always busy, trips/s;
+(c) swarmsim's vehicle level (physical mode) on a factory where the fleet is busy at least
+    80 % of the time, trips/s and SimPy events/s, and the ratio (c)/(b) (target >= 0.5);
+(d) a 200-PP random factory with 5,000 vehicles over 300 steps: wall time (target < 60 s)
+    and peak memory (target < 1 GiB), measured in a fresh subprocess (``ru_maxrss``).
+
+``python -m swarmsim.vehicles.bench`` prints the table; ``python -m swarmsim.vehicles.bench
+big`` runs (d) alone and prints its JSON (what the subprocess does).
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import subprocess
+import sys
+import time
+
+import networkx as nx
+import numpy as np
+import simpy
+
+from swarmsim.control.spec import ControlSpec
+from swarmsim.factory import Factory, random_factory
+from swarmsim.scenario.model import Scenario, TransportSpec
+from swarmsim.vehicles.simulate import simulate_vehicles
+
+__all__ = ["busy_scenario", "large_scenario", "run_benchmarks"]
+
+#: Targets of issue 3.
+RATIO_TARGET = 0.5
+BUSY_TARGET = 0.8
+LARGE_WALL_TARGET_S = 60.0
+LARGE_MEMORY_TARGET_B = 2**30
+#: Runs of (b) and (c) in a full benchmark; the best of each is reported.
+REPEATS = 3
+
+
+def bare_simpy(n: int) -> float:
+    """(a): events/s of one process doing ``yield env.timeout(1)`` ``n`` times."""
+    env = simpy.Environment()
+
+    def ticker():
+        for _ in range(n):
+            yield env.timeout(1)
+
+    env.process(ticker())
+    t0 = time.perf_counter()
+    env.run()
+    return n / (time.perf_counter() - t0)
+
+
+def shuttle_ring(vehicles: int, trips: int, stations: int = 6) -> float:
+    """(b): trips/s of ``vehicles`` shuttles carrying one unit at a time around a ring."""
+    env = simpy.Environment()
+    stock = [simpy.Container(env, init=10**9) for _ in range(stations)]
+    done = [0]
+    per_vehicle = trips // vehicles
+
+    def shuttle(k: int):
+        for _ in range(per_vehicle):
+            yield stock[k].get(1)
+            yield env.timeout(1 + (k % 3))  # 1-3 steps between neighbouring stations
+            k = (k + 1) % stations
+            yield stock[k].put(1)
+            done[0] += 1
+
+    for v in range(vehicles):
+        env.process(shuttle(v % stations))
+    t0 = time.perf_counter()
+    env.run()
+    return done[0] / (time.perf_counter() - t0)
+
+
+def busy_scenario(steps: int = 300, fleet: int = 80) -> Scenario:
+    """(c): 6 PPs, routes both ways between the odd and the even PPs (18 routes, transits of
+    3-7 steps); the odd PPs hold 10^5 units, the even ones none. Every route's guidance stays
+    near +-1 (``+1`` odd -> even, ``-1``, a reverse trip, even -> odd), every pick-up is at an
+    odd PP and every drop at an even one, so vehicles alternate loaded and empty trips and a
+    fleet of 80 (fewer than the routes could use) is busy nearly all the time."""
+    g = nx.DiGraph(name="busy-6")
+    for i in range(1, 7):
+        ang = 2 * np.pi * (i - 1) / 6
+        g.add_node(i, pos=(20 * np.cos(ang), 20 * np.sin(ang)))
+    k = 0
+    for a in (1, 3, 5):
+        for b in (2, 4, 6):
+            for s, d in ((a, b), (b, a)):
+                g.add_edge(s, d, delay=3 + k % 5)
+                k += 1
+    full = [1e5 if i % 2 == 0 else 0.0 for i in range(6)]  # PPs 1, 3, 5 (0-based even)
+    f = Factory.from_graph(g, h=0.05, input_levels=full, output_levels=full)
+    return Scenario(
+        name="bench-busy",
+        steps=steps,
+        seed=1,
+        factory=f,
+        control=ControlSpec(law="procedure1", normalizer="arctan", gain=0.75, delta="min"),
+        transport=TransportSpec("fixed", f.route_delays.copy()),
+        vehicles={"mode": "physical", "fleet": fleet},
+    )
+
+
+def large_scenario(n: int = 200, fleet: int = 5000, steps: int = 300) -> Scenario:
+    """(d): a seeded random factory of ``n`` PPs, transit from the layout at 10 m/step."""
+    g = random_factory(n, seed=7)
+    rng = np.random.default_rng(7)
+    f = Factory.from_graph(
+        g,
+        h=0.1,
+        input_levels=rng.uniform(0, 40, n).round(),
+        output_levels=rng.uniform(0, 40, n).round(),
+    )
+    return Scenario(
+        name="bench-large",
+        steps=steps,
+        seed=1,
+        factory=f,
+        control=ControlSpec(law="procedure1", normalizer="arctan", gain=0.3, delta="min"),
+        transport=TransportSpec("fixed", np.zeros(f.n_routes, dtype=np.int64)),
+        vehicles={
+            "mode": "physical",
+            "fleet": fleet,
+            "transit": {"model": "distance", "jitter": 0.1},
+            "speed": 10.0,
+        },
+    )
+
+
+def _vehicle_level(sc: Scenario, replicates: int) -> dict:
+    t0 = time.perf_counter()
+    res = simulate_vehicles(sc, replicates=replicates, seed=3, detail=())
+    wall = time.perf_counter() - t0
+    s = res.summary()
+    trips = s["trips_loaded"] + s["trips_virtual"] + s["trips_empty"]
+    return {
+        "wall": wall,
+        "trips": trips,
+        "events": s["des_events"],
+        "utilisation": s["utilisation"],
+    }
+
+
+def large_run() -> dict:
+    """(d) in this process: wall time and peak resident memory."""
+    sc = large_scenario()
+    t0 = time.perf_counter()
+    res = simulate_vehicles(sc, replicates=1, seed=3, detail=())
+    wall = time.perf_counter() - t0
+    s = res.summary()
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
+    return {
+        "wall_s": wall,
+        "peak_bytes": peak,
+        "pps": sc.factory.n_pp,
+        "routes": sc.factory.n_routes,
+        "fleet": s["fleet"],
+        "trips": s["trips_loaded"] + s["trips_empty"],
+        "des_events": s["des_events"],
+        "utilisation": s["utilisation"],
+    }
+
+
+def _row(name, value, unit, target=None, ok=None, note=""):
+    return {
+        "name": name,
+        "value": float(value),
+        "unit": unit,
+        "target": target,
+        "ok": ok,
+        "note": note,
+    }
+
+
+def run_benchmarks(quick: bool = False) -> list[dict]:
+    """Run (a)-(d); ``quick`` shrinks every size (for a smoke test), targets are then not judged."""
+    rows = []
+    n_a = 10**5 if quick else 10**6
+    ev = bare_simpy(n_a)
+    rows.append(_row("simpy_bare_timeouts", ev, "events/s", note=f"one process, {n_a:,} timeouts"))
+    # (b) and (c) alternate, best of REPEATS each: the machine is shared, and the ratio
+    # should compare the two codes, not two moments of the machine's load.
+    repeats = 1 if quick else REPEATS
+    sc = busy_scenario(steps=60 if quick else 300)
+    ring, trips_s, vl = 0.0, 0.0, {}
+    for _ in range(repeats):
+        ring = max(ring, shuttle_ring(60, 2 * 10**4 if quick else 3 * 10**5))
+        run = _vehicle_level(sc, 1 if quick else 4)
+        if run["trips"] / run["wall"] > trips_s:
+            trips_s, vl = run["trips"] / run["wall"], run
+    note = f"60 vehicles, 6 stations, always busy; best of {repeats}"
+    rows.append(_row("simpy_shuttle_ring", ring, "trips/s", note=note))
+    ratio = trips_s / ring
+    judge = None if quick else True
+    rows.append(
+        _row(
+            "vehicle_level_trips",
+            trips_s,
+            "trips/s",
+            note=f"busy-6: 18 routes, fleet 80, 4 x 300 steps, utilisation "
+            f"{vl['utilisation']:.2f}; best of {repeats}",
+        )
+    )
+    rows.append(
+        _row(
+            "vehicle_level_events",
+            vl["events"] / vl["wall"],
+            "events/s",
+            note="SimPy events processed",
+        )
+    )
+    rows.append(
+        _row(
+            "vehicle_level_utilisation",
+            vl["utilisation"],
+            "fraction",
+            BUSY_TARGET,
+            (vl["utilisation"] >= BUSY_TARGET) if judge else None,
+            "fleet busy (loaded, empty or blocked)",
+        )
+    )
+    rows.append(
+        _row(
+            "vehicle_vs_shuttle_ratio",
+            ratio,
+            "ratio",
+            RATIO_TARGET,
+            (ratio >= RATIO_TARGET) if judge else None,
+            "(c) trips/s over (b) trips/s",
+        )
+    )
+    if quick:
+        small = large_scenario(n=30, fleet=300, steps=50)
+        t0 = time.perf_counter()
+        simulate_vehicles(small, replicates=1, seed=3, detail=())
+        rows.append(
+            _row(
+                "large_factory_wall",
+                time.perf_counter() - t0,
+                "s",
+                note="quick: 30 PPs, 300 vehicles, 50 steps",
+            )
+        )
+        return rows
+    out = subprocess.run(
+        [sys.executable, "-m", "swarmsim.vehicles.bench", "big"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    big = json.loads(out.stdout.strip().splitlines()[-1])
+    note = f"{big['pps']} PPs, {big['routes']} routes, {big['fleet']} vehicles, 300 steps, {big['trips']:,} trips"
+    rows.append(
+        _row(
+            "large_factory_wall",
+            big["wall_s"],
+            "s",
+            LARGE_WALL_TARGET_S,
+            big["wall_s"] < LARGE_WALL_TARGET_S,
+            note,
+        )
+    )
+    rows.append(
+        _row(
+            "large_factory_peak_memory",
+            big["peak_bytes"],
+            "bytes",
+            LARGE_MEMORY_TARGET_B,
+            big["peak_bytes"] < LARGE_MEMORY_TARGET_B,
+            "peak resident set of the subprocess (ru_maxrss)",
+        )
+    )
+    return rows
+
+
+def _main(argv: list[str]) -> int:
+    if argv[:1] == ["big"]:
+        print(json.dumps(large_run()))
+        return 0
+    for r in run_benchmarks(quick="--quick" in argv):
+        ok = "" if r["ok"] is None else ("ok" if r["ok"] else "MISSED")
+        target = "" if r["target"] is None else f"(target {r['target']:g})"
+        print(
+            f"{r['name']:28s} {r['value']:14,.3f} {r['unit']:9s} {target:16s} {ok:6s} {r['note']}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))

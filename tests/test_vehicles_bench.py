@@ -1,0 +1,33 @@
+"""The benchmark module runs and reports its figures in the agreed shape (not a timed test)."""
+
+from __future__ import annotations
+
+import pytest
+
+from swarmsim.vehicles import simulate_vehicles
+from swarmsim.vehicles.bench import busy_scenario, run_benchmarks
+
+
+@pytest.mark.bench
+def test_quick_benchmarks_report_every_figure():
+    rows = run_benchmarks(quick=True)
+    names = [r["name"] for r in rows]
+    for want in (
+        "simpy_bare_timeouts",
+        "simpy_shuttle_ring",
+        "vehicle_level_trips",
+        "vehicle_level_events",
+        "vehicle_vs_shuttle_ratio",
+        "large_factory_wall",
+    ):
+        assert want in names
+    for r in rows:
+        assert set(r) == {"name", "value", "unit", "target", "ok", "note"}
+        assert r["value"] > 0
+
+
+def test_benchmark_floor_is_busy():
+    """The scenario of benchmark (c) keeps its fleet busy at least 80 % of the time."""
+    s = simulate_vehicles(busy_scenario(steps=150), replicates=1, seed=3, detail=()).summary()
+    assert s["utilisation"] >= 0.8
+    assert s["trips_empty"] > 0 and s["trips_loaded"] > 0
