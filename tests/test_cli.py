@@ -50,6 +50,17 @@ def test_run_writes_the_documented_files(tmp_path, capsys):
     routes = pd.read_parquet(out / "routes.parquet")
     assert set(routes.columns) == {"replicate", "step", "route", "u_c", "u_a"}
     assert "results in" in capsys.readouterr().out
+    # ordinary permissions (the temporary files and folders they were staged in are 0600/0700)
+    assert (out.stat().st_mode & 0o777) == 0o777 & ~_umask()
+    assert ((out / "summary.json").stat().st_mode & 0o777) == 0o666 & ~_umask()
+
+
+def _umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def test_run_is_reproducible(tmp_path):

@@ -70,6 +70,9 @@ def staged_directory(target: str | os.PathLike) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(stage, 0o777 & ~umask)  # mkdtemp makes it 0700; results are ordinary folders
     old = None
     if target.exists():
         old = target.parent / f".{target.name}.{os.getpid()}.old"
