@@ -50,6 +50,8 @@ FIGURES = {
     "fig10": "Fig. 10: small transportation delay, no delay uncertainty (d = 5, d_n = 5)",
     "fig11": "Fig. 11: large delay and delay uncertainty (d in [8, 12], d_n = 12)",
 }
+#: Random states per drift check in the report's check summary.
+CHECK_RANDOM_STATES = 2000
 #: Metrics of table1.csv, in column order.
 TABLE_METRICS = (
     "fluctuation",
@@ -84,6 +86,7 @@ class PaperResult:
     cases: dict[str, CaseRun]
     figures: dict[str, bytes] = field(default_factory=dict)
     claims: pd.DataFrame | None = None
+    checks: dict[str, dict] = field(default_factory=dict)
 
     def table1(self) -> pd.DataFrame:
         """One row per case: the setting of Table 1 and each metric's mean with its 95% CI."""
@@ -177,8 +180,13 @@ def run_paper(
     steps: int | None = None,
     progress: Callable[[str], None] | None = None,
     figures: bool = True,
+    checks: bool = True,
 ) -> PaperResult:
-    """Simulate the seven cases with ``replicates`` replicates each (seed: each file's own)."""
+    """Simulate the seven cases with ``replicates`` replicates each (seed: each file's own).
+
+    With ``checks``, each case's design also goes through the proposition checks
+    (:func:`analysis.checks.run_checks`, ``CHECK_RANDOM_STATES`` random states, no Monte Carlo),
+    so that the report can say which cases the propositions certify."""
     runs: dict[str, CaseRun] = {}
     pngs: dict[str, bytes] = {}
     for fig_name in FIGURES:
@@ -198,11 +206,25 @@ def run_paper(
         if figures:
             pngs[fig_name] = _figure(fig_name, cases, levels, runs)
         del levels  # the full ensembles are not kept: 7 cases x R x 301 x 12 floats
+    verdicts: dict[str, dict] = {}
+    if checks:
+        from analysis.checks import run_checks
+
+        for case, run in runs.items():
+            if progress:
+                progress(f"{case} (checks)")
+            rep = run_checks(run.scenario, random_states=CHECK_RANDOM_STATES, montecarlo=False)
+            verdicts[case] = {
+                "verdict": rep.verdict,
+                "violated": [f"{r.name} ({r.proposition})" for r in rep.violated],
+                "not_applicable": [r.proposition for r in rep.results if not r.applicable],
+                "holds": [r.name for r in rep.results if r.holds],
+            }
     claims = evaluate_claims(
         {c: r.estimates for c, r in runs.items()},
         {tol: {c: r.by_tolerance[tol] for c, r in runs.items()} for tol in SETTLE_TOLERANCES},
     )
-    return PaperResult(replicates, seed, runs, pngs, claims)
+    return PaperResult(replicates, seed, runs, pngs, claims, verdicts)
 
 
 def _report(res: PaperResult) -> str:
@@ -234,6 +256,28 @@ def _report(res: PaperResult) -> str:
             f"| {r.case} | {r.law} | {r.delay_steps} | {r.nominal_delay} | {r.delta:.4g} | {e['fluctuation']} | "
             f"{e['spread_window']} | {e['settling_step']} | {e['recovery_150']} |"
         )
+    lines += [
+        "",
+        "*missing*: replicates whose spread never stayed within the tolerance (no settling step); the mean is over "
+        "the others. Procedure 2's levels freeze about 1.4-1.5 units apart, right at the tolerance, so many of its "
+        "replicates never count as settled.",
+    ]
+    if res.checks:
+        lines += ["", "## What the propositions certify (`swarmsim check`, no Monte Carlo)", ""]
+        for case, v in res.checks.items():
+            viol = ", ".join(v["violated"]) or "none"
+            na = ", ".join(dict.fromkeys(v["not_applicable"])) or "none"
+            lines.append(
+                f"- case {case}: **{v['verdict']}**; violated: {viol}; not applicable: {na}"
+            )
+        lines += [
+            "",
+            "Cases 2-1 and 3-1 (consensus law, delta = 0) do not meet (47). Cases 2-2 and 3-2 have a delay but no "
+            "compensator, so Props. 6/7 do not apply: nothing certifies them, although their design checks hold. In "
+            "case 3-3 (d_n = 12, true delays 8-11) Prop. 9 does not apply, and its storage function, evaluated on the "
+            "true plant, increases at visited states: the paper's hypothesis that d_n = max d is enough is not "
+            "certified by that function.",
+        ]
     lines += ["", "## The paper's claims", ""]
     for c in CLAIMS:
         grp = claims[claims.claim == c.key]

@@ -55,7 +55,7 @@ def check_claims(res, extra_supported=()):
 
 @pytest.fixture(scope="module")
 def small():
-    return run_paper(60, figures=False)
+    return run_paper(60, figures=False, checks=False)
 
 
 def test_claims_fast(small):
@@ -75,7 +75,7 @@ def test_separated_intervals_directly(small):
 
 @pytest.mark.slow
 def test_claims_with_1000_replicates():
-    check_claims(run_paper(1000, figures=False), extra_supported=["3-2-better-2-1"])
+    check_claims(run_paper(1000, figures=False, checks=False), extra_supported=["3-2-better-2-1"])
 
 
 def test_write_paper_outputs(tmp_path):

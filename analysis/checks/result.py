@@ -170,8 +170,16 @@ class CheckReport:
             }
         )
 
+    def counts(self) -> dict[str, int]:
+        """How many checks hold, are violated, do not apply."""
+        return {v: sum(r.verdict == v for r in self.results) for v in VERDICTS}
+
     def text(self) -> str:
-        lines = [f"scenario {self.scenario}: {self.verdict}"]
+        c = self.counts()
+        lines = [
+            f"scenario {self.scenario}: {self.verdict} ({c[HOLDS]} hold, {c[VIOLATED]} violated, "
+            f"{c[NOT_APPLICABLE]} not applicable: never counted as passed)"
+        ]
         lines += [r.line() for r in self.results]
         for r in self.violated:
             if r.violating_state:
