@@ -87,6 +87,11 @@ def test_procedure2_unequal_inbound_delays_need_nominal_delay(star4):
     assert dsg.verdict == "stable"
 
 
+def test_route_delays_must_match_routes(paper_cycle):
+    with pytest.raises(DesignError, match="6 values"):
+        design(paper_cycle, ControlSpec(law="procedure2"), np.array([5, 5]))
+
+
 def test_pp_without_inbound_route_needs_no_compensator(star4):
     # PP 1 heads the star: it receives nothing, so its inbound delays do not "differ"
     dsg = design(star4, ControlSpec(law="procedure2"), np.array([4, 4, 4, 4]))
@@ -147,6 +152,15 @@ def test_mixed_compensators_per_pp(paper_cycle):
         (ControlSpec(law="pid"), "law"),
         (ControlSpec(law="procedure1", delta="max"), "delta"),
         (ControlSpec(law="procedure2", nominal_delay=-1), "nominal_delay"),
+        (ControlSpec(law="procedure2", nominal_delay=2.5), r"nominal_delay = 2\.5"),
+        (ControlSpec(law="procedure2", nominal_delay=(1, 2)), r"nominal_delay .* 6 values"),
+        (ControlSpec(law="procedure1", delta=-0.5), r"delta = -0\.5"),
+        (ControlSpec(law="procedure1", delta=float("nan")), "delta"),
+        (ControlSpec(law="procedure1", delta=(1.0, 2.0)), r"delta .* 6 values"),
+        (ControlSpec(law="procedure1", gain=(0.1, 0.2, 0.3)), r"gain .* 6 values"),
+        (ControlSpec(law="procedure1", gain=-0.3), "gain"),
+        (ControlSpec(law="procedure1", normalizer="sigmoid"), "sigmoid"),
+        (ControlSpec(law="procedure1", normalizer="linear"), "theta_max"),
     ],
 )
 def test_design_errors(paper_cycle, spec, match):

@@ -119,6 +119,16 @@ class Design:
         }
 
 
+def _per(key: str, value, size: int, what: str) -> np.ndarray:
+    """``value`` (a number or ``size`` numbers) as a float array, or a DesignError naming it."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    if arr.shape != (size,):
+        raise DesignError(f"{key} = {value!r}: give a number or a list of {size} values ({what})")
+    return arr
+
+
 def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None = None) -> Design:
     """Run the design procedure named by ``spec.law`` on ``factory``.
 
@@ -130,6 +140,8 @@ def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None 
         raise DesignError(f"law = {spec.law!r}: allowed are {', '.join(LAWS)}")
     n, m = factory.n_pp, factory.n_routes
     delays = factory.route_delays if route_delays is None else np.asarray(route_delays)
+    if delays.shape != (m,):
+        raise DesignError(f"route delays = {delays.tolist()!r}: need {m} values (one per route)")
     d_n = np.zeros(n, dtype=np.int64)
     if spec.law == "procedure2":
         if spec.nominal_delay is None:
@@ -142,7 +154,13 @@ def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None 
                 )
             d_n[:] = inbound
         else:
-            d_n[:] = np.broadcast_to(np.asarray(spec.nominal_delay, dtype=np.int64), (n,))
+            # Checked as floats first: an int cast would silently turn 2.5 into 2.
+            raw = _per("control.nominal_delay", spec.nominal_delay, n, "one per PP")
+            if not np.all(np.isfinite(raw) & (raw == np.round(raw))):
+                raise DesignError(
+                    f"control.nominal_delay = {spec.nominal_delay!r}: delays are whole steps"
+                )
+            d_n[:] = raw.astype(np.int64)
         if (d_n < 0).any():
             raise DesignError(f"nominal_delay must be >= 0 steps, got {d_n.tolist()}")
     comps = tuple(DelayCompensator(float(factory.h[i]), int(d_n[i])) if d_n[i] >= 1 else None for i in range(n))
@@ -157,7 +175,15 @@ def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None 
             raise DesignError(f"delta = {spec.delta!r}: allowed are 'min' or a number >= 0")
         delta = np.full(m, base.delta_min)
     else:
-        delta = np.broadcast_to(np.asarray(spec.delta, dtype=float), (m,)).copy()
-    controllers = RouteControllers(spec.normalizer, spec.gain_per_route(m), delta, spec.theta_max)
-    net = network_condition(factory.B, gamma, delta) if spec.law != "consensus" or m else base
+        delta = _per("control.delta", spec.delta, m, "one per route")
+        if not np.all(np.isfinite(delta) & (delta >= 0)):
+            raise DesignError(f"control.delta = {spec.delta!r}: must be 'min' or numbers >= 0")
+    gain = _per("control.gain", spec.gain, m, "one per route")
+    try:
+        controllers = RouteControllers(spec.normalizer, gain, delta, spec.theta_max)
+    except ValueError as exc:  # bad gain, normalizer or theta_max: one error type for callers
+        raise DesignError(f"control: {exc}") from exc
+    # base was evaluated at delta_min already: reuse it for delta = "min" (one eigen-solve less)
+    at_min = spec.law != "consensus" and isinstance(spec.delta, str)
+    net = base if at_min else network_condition(factory.B, gamma, delta)
     return Design(spec.law, factory, gamma, d_n, comps, controllers, net, np.asarray(delays))
