@@ -266,6 +266,22 @@ def test_bad_route_delay_names_the_route(bad):
         make(g)
 
 
+def test_non_finite_position_names_the_pp():
+    g = cycle(3)
+    g.nodes[3]["pos"] = (0.0, float("nan"))
+    with pytest.raises(FactoryError, match=r"PP 3: position .* is not finite"):
+        make(g)
+    with pytest.raises(FactoryError, match=r"\(3, 2\)"):
+        Factory(
+            pp_ids=(1, 2, 3),
+            routes=[[0, 1], [1, 2], [2, 0]],
+            h=0.1,
+            input_levels=0.0,
+            output_levels=0.0,
+            positions=np.zeros((2, 2)),
+        )
+
+
 def test_wrong_length_per_pp_list():
     with pytest.raises(FactoryError, match="one per PP"):
         make(cycle(3), h=[0.1, 0.2])

@@ -121,8 +121,12 @@ class Factory:
                 raise FactoryError(f"PP {label(i)}: {name[:-1].replace('_', ' ')} = {arr[i]!r} is not finite")
             object.__setattr__(self, name, arr)
         pos = np.asarray(self.positions, dtype=float)
-        if pos.shape != (n, 2) or not np.isfinite(pos).all():
-            raise FactoryError(f"positions must be a finite (N, 2) array, got shape {pos.shape}")
+        if pos.shape != (n, 2):
+            raise FactoryError(f"positions must be a finite ({n}, 2) array, got shape {pos.shape}")
+        bad = np.flatnonzero(~np.isfinite(pos).all(axis=1))
+        if bad.size:
+            i = int(bad[0])
+            raise FactoryError(f"PP {label(i)}: position {pos[i].tolist()} is not finite (metres)")
         object.__setattr__(self, "positions", pos)
         m = routes.shape[0]
         delays = np.zeros(m, dtype=np.int64) if self.route_delays is None else np.asarray(self.route_delays)
