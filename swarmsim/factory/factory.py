@@ -47,7 +47,9 @@ def _per_pp(name: str, value: float | Sequence[float] | np.ndarray, n: int) -> n
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
-        raise FactoryError(f"{name} must be a number or a list of {n} values (one per PP), got shape {arr.shape}")
+        raise FactoryError(
+            f"{name} must be a number or a list of {n} values (one per PP), got shape {arr.shape}"
+        )
     return arr
 
 
@@ -111,14 +113,18 @@ class Factory:
         bad = np.flatnonzero(~((h > 0) & (h < 1)))
         if bad.size:
             i = int(bad[0])
-            raise FactoryError(f"PP {label(i)}: production gain h = {h[i]!r} must lie in the open interval (0, 1)")
+            raise FactoryError(
+                f"PP {label(i)}: production gain h = {h[i]!r} must lie in the open interval (0, 1)"
+            )
         object.__setattr__(self, "h", h)
         for name in ("input_levels", "output_levels"):
             arr = _per_pp(name, getattr(self, name), n)
             bad = np.flatnonzero(~np.isfinite(arr))
             if bad.size:
                 i = int(bad[0])
-                raise FactoryError(f"PP {label(i)}: {name[:-1].replace('_', ' ')} = {arr[i]!r} is not finite")
+                raise FactoryError(
+                    f"PP {label(i)}: {name[:-1].replace('_', ' ')} = {arr[i]!r} is not finite"
+                )
             object.__setattr__(self, name, arr)
         pos = np.asarray(self.positions, dtype=float)
         if pos.shape != (n, 2):
@@ -129,9 +135,15 @@ class Factory:
             raise FactoryError(f"PP {label(i)}: position {pos[i].tolist()} is not finite (metres)")
         object.__setattr__(self, "positions", pos)
         m = routes.shape[0]
-        delays = np.zeros(m, dtype=np.int64) if self.route_delays is None else np.asarray(self.route_delays)
+        delays = (
+            np.zeros(m, dtype=np.int64)
+            if self.route_delays is None
+            else np.asarray(self.route_delays)
+        )
         if delays.shape != (m,):
-            raise FactoryError(f"route delays must be {m} non-negative integers (steps), got {delays!r}")
+            raise FactoryError(
+                f"route delays must be {m} non-negative integers (steps), got {delays!r}"
+            )
         # Non-finite delays must be rejected before the integer cast (inf == round(inf)).
         bad = np.flatnonzero(~np.isfinite(delays) | (delays < 0) | (delays != np.round(delays)))
         if bad.size:
@@ -163,7 +175,9 @@ class Factory:
         A ``spring_layout`` seeded with 0 is used for PPs without ``pos``.
         """
         if not isinstance(graph, nx.DiGraph) or isinstance(graph, nx.MultiDiGraph):
-            raise FactoryError(f"a factory is built from a networkx.DiGraph, got {type(graph).__name__}")
+            raise FactoryError(
+                f"a factory is built from a networkx.DiGraph, got {type(graph).__name__}"
+            )
         nodes = list(graph.nodes)
         index = {v: i for i, v in enumerate(nodes)}
         n = len(nodes)
@@ -180,12 +194,16 @@ class Factory:
                 raise FactoryError(f"PP {missing[0]}: node attribute {key!r} is missing")
             return vals
 
-        routes = np.array([[index[u], index[v]] for u, v in graph.edges], dtype=np.int64).reshape(-1, 2)
+        routes = np.array([[index[u], index[v]] for u, v in graph.edges], dtype=np.int64).reshape(
+            -1, 2
+        )
         delays = np.array([graph.edges[e].get("delay", 0) for e in graph.edges], dtype=float)
         positions = [graph.nodes[v].get("pos") for v in nodes]
         if any(p is None for p in positions):
             layout = nx.spring_layout(graph, seed=0) if n else {}
-            positions = [p if p is not None else layout[v] for v, p in zip(nodes, positions, strict=True)]
+            positions = [
+                p if p is not None else layout[v] for v, p in zip(nodes, positions, strict=True)
+            ]
         return cls(
             pp_ids=tuple(nodes),
             routes=routes,

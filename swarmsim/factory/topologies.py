@@ -93,7 +93,9 @@ def grid(n: int) -> nx.DiGraph:
     return g
 
 
-def random_factory(n: int, *, seed: int | np.random.SeedSequence = 0, extra_routes: float = 0.5) -> nx.DiGraph:
+def random_factory(
+    n: int, *, seed: int | np.random.SeedSequence = 0, extra_routes: float = 0.5
+) -> nx.DiGraph:
     """A random connected factory: a random spanning cycle (so every PP sends and
     receives) plus about ``extra_routes * n`` random chords, seeded.
     """

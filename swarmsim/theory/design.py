@@ -93,7 +93,11 @@ class Design:
         """Per-PP local certificates (Procedure 1 KYP or Proposition 8)."""
         certs = []
         for i, comp in enumerate(self.compensators):
-            c = comp.certificate().to_dict() if comp is not None else local_certificate(self.factory.h[i]).__dict__
+            c = (
+                comp.certificate().to_dict()
+                if comp is not None
+                else local_certificate(self.factory.h[i]).__dict__
+            )
             certs.append({"pp": self.factory.pp_ids[i], **c})
         return certs
 
@@ -163,9 +167,15 @@ def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None 
             d_n[:] = raw.astype(np.int64)
         if (d_n < 0).any():
             raise DesignError(f"nominal_delay must be >= 0 steps, got {d_n.tolist()}")
-    comps = tuple(DelayCompensator(float(factory.h[i]), int(d_n[i])) if d_n[i] >= 1 else None for i in range(n))
+    comps = tuple(
+        DelayCompensator(float(factory.h[i]), int(d_n[i])) if d_n[i] >= 1 else None
+        for i in range(n)
+    )
     gamma = np.array(
-        [c.gamma_m if c is not None else gamma_m_no_delay(factory.h[i]) for i, c in enumerate(comps)]
+        [
+            c.gamma_m if c is not None else gamma_m_no_delay(factory.h[i])
+            for i, c in enumerate(comps)
+        ]
     )
     base = network_condition(factory.B, gamma)
     if spec.law == "consensus":

@@ -95,7 +95,9 @@ class NetworkCondition:
         }
 
 
-def network_condition(B: sp.spmatrix, gamma: np.ndarray, delta: np.ndarray | float | None = None) -> NetworkCondition:
+def network_condition(
+    B: sp.spmatrix, gamma: np.ndarray, delta: np.ndarray | float | None = None
+) -> NetworkCondition:
     """Evaluate (47) for incidence ``B``, per-PP ``gamma`` and per-route ``delta``.
 
     With ``delta=None`` the margin is evaluated at ``delta_min`` (and is 0 to rounding).
@@ -103,7 +105,11 @@ def network_condition(B: sp.spmatrix, gamma: np.ndarray, delta: np.ndarray | flo
     mat = network_matrix(B, gamma)
     m = mat.shape[0]
     dmin = _extreme_eig(mat, "LA")
-    d = np.full(m, dmin) if delta is None else np.broadcast_to(np.asarray(delta, dtype=float), (m,)).copy()
+    d = (
+        np.full(m, dmin)
+        if delta is None
+        else np.broadcast_to(np.asarray(delta, dtype=float), (m,)).copy()
+    )
     # Uniform delta: lambda_min(delta I - M) = delta - lambda_max(M) exactly, which spares a
     # second eigen-solve (near 0 at delta_min, where iterative solvers struggle most).
     uniform = bool(np.all(d == d[0]))
