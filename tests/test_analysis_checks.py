@@ -236,3 +236,10 @@ def test_montecarlo_from_the_vehicle_level():
     sc, d = dsg("paper/case-1")
     r = montecarlo_check(sc, d, replicates=600, states=3)
     assert r.verdict == HOLDS and r.certificate["simulator"].startswith("vehicle level"), r.reason
+
+
+def test_pp_without_inbound_routes_is_no_delay_mismatch():
+    # custom-graph: PP 1 has no inbound route (d_n = 0, fine); PP 4's inbound routes take 3 and 1 steps.
+    sc, d = dsg("examples/custom-graph")
+    reason = applicability(sc, d)["prop9"]
+    assert "PP 4: nominal 3, true [1, 3]" in reason and "PP 1" not in reason

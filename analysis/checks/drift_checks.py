@@ -35,6 +35,7 @@ __all__ = [
     "DRIFT_TOL",
     "RANDOM_STATES",
     "applicability",
+    "delay_mismatches",
     "drift_checks",
     "random_levels",
 ]
@@ -67,6 +68,19 @@ def _delay_text(scenario: Scenario) -> str:
     return f"transport delay {ds[0]} steps" if len(ds) == 1 else f"transport delays {ds} steps"
 
 
+def delay_mismatches(scenario: Scenario, design: Design) -> list[str]:
+    """PPs whose nominal delay differs from the true delay of their inbound routes (a PP with
+    no inbound route matches when it has no compensator). Empty: Prop. 9's hypothesis holds."""
+    f, t = scenario.factory, scenario.transport
+    out = []
+    for i in range(f.n_pp):
+        true = sorted(set(t.delays[f.route_dest == i].tolist()))
+        d_n = int(design.nominal_delay[i])
+        if true != [d_n] and not (true == [] and d_n == 0):
+            out.append(f"PP {f.pp_label(i)}: nominal {d_n}, true {true}")
+    return out
+
+
 def applicability(scenario: Scenario, design: Design) -> dict[str, str | None]:
     """Per drift check, None when it applies, else the reason it does not."""
     t = scenario.transport
@@ -96,14 +110,7 @@ def applicability(scenario: Scenario, design: Design) -> dict[str, str | None]:
         )
         out["plant9"] = "delays drawn per trip: the loop is not a fixed linear system"
         return out
-    f = scenario.factory
-    mismatch = []
-    for i in range(f.n_pp):
-        true = sorted(set(t.delays[f.route_dest == i].tolist()))
-        if true != [int(design.nominal_delay[i])]:
-            mismatch.append(
-                f"PP {f.pp_label(i)}: nominal {int(design.nominal_delay[i])}, true {true}"
-            )
+    mismatch = delay_mismatches(scenario, design)
     if mismatch:
         more = f" (and {len(mismatch) - 1} more PPs)" if len(mismatch) > 1 else ""
         out["prop9"] = (

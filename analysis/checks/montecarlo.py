@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis.checks.drift_checks import random_levels
+from analysis.checks.drift_checks import delay_mismatches, random_levels
 from analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
@@ -76,13 +76,7 @@ def montecarlo_check(
     t = scenario.transport
     delayed = t.kind == "trip" or bool((t.delays > 0).any())
     matched = (
-        design.law == "procedure2"
-        and t.kind != "trip"
-        and all(
-            sorted(set(t.delays[scenario.factory.route_dest == i].tolist()))
-            == [int(design.nominal_delay[i])]
-            for i in range(scenario.factory.n_pp)
-        )
+        design.law == "procedure2" and t.kind != "trip" and not delay_mismatches(scenario, design)
     )
     if delayed and not matched:
         return CheckResult(
