@@ -20,9 +20,10 @@
   or driving empty to ``k``. A vehicle that has dropped at ``k`` parks there while ``k``'s
   demand is uncovered; otherwise it drives empty to the neighbour (a PP sharing a route
   with ``k``) with the largest uncovered demand, or parks at ``k`` when no neighbour needs one.
-  When a dispatch is lost for want of a vehicle, the PP calls one vehicle from a neighbour
-  that has more parked than its demand. Empty trips
-  take the joining route's transit time. No process polls: vehicles move on events only.
+  When a dispatch is lost for want of a vehicle, the PP calls one vehicle from the nearest
+  PP (at most ``CALL_RADIUS`` = 3 routes away, routes taken either way) that has more parked
+  than its demand; it drives there empty, one trip per route. Empty trips take the route's
+  transit time. No process polls: vehicles move on events only.
 * **Breakdowns** (optional): failures in calendar time, exponential with mean ``mtbf`` steps;
   repairs exponential with mean ``mttr``. A vehicle that fails en route stops where it is
   (its load stays on board) and resumes after repair; one waiting at a full buffer fails
@@ -59,6 +60,8 @@ BLOCK = 1024
 #: Demand differences below this (expected pick-ups per step) count as none: the demand
 #: is updated incrementally and carries rounding.
 DEMAND_EPS = 1e-9
+#: How many routes away a PP that lacked a vehicle looks for a spare one.
+CALL_RADIUS = 3
 _BREAK = object()
 _MOVE = object()
 
@@ -138,8 +141,8 @@ class _Vehicle(VehicleBase):
                 yield from self._repair(x, y, 0)
                 fl.park(self, self.at)
                 continue
-            if order[0] is _MOVE:  # called to a neighbour that lacked a vehicle
-                yield from self._relocate(self.at, order[1], order[2])
+            if order[0] is _MOVE:  # called by a PP that lacked a vehicle
+                yield from self._relocate(self.at, order[1])
                 continue
             e, _a, dur, row, origin, dest, drop_row = order
             if self.next_fail == math.inf:  # no breakdowns: the plain drive, inlined
@@ -191,27 +194,30 @@ class _Vehicle(VehicleBase):
                 fl.incoming[j] -= 1
                 fl.park(self, j)
             else:
-                yield from self._relocate(dest, *target)
+                yield from self._relocate(dest, ((target[0], target[1]),))
 
-    def _relocate(self, k: int, j: int, e: int):
-        """Drive empty from PP ``k`` to its neighbour ``j`` along route ``e`` and park there."""
+    def _relocate(self, k: int, path: tuple[tuple[int, int], ...]):
+        """Drive empty from PP ``k`` along ``path`` (``(next PP, route)`` hops), one trip per
+        hop, and park at its end."""
         fl = self.floor
         env = fl.env
-        direction = 1 if fl.src[e] == k else -1
-        row = [self.id, e + 1, k + 1, j + 1, direction, EMPTY, env.now, math.nan, ""]
-        fl.trips.append(row)
-        dur = fl.transit.trip(e)
-        if self.next_fail == math.inf:
-            ax, ay = fl.pos[k]
-            bx, by = fl.pos[j]
-            self.set_state(S_EMPTY, env.now, ax, ay, bx, by, e + 1)
-            if dur > 0:
-                yield env.timeout(dur)
-        else:
-            yield from self._travel(k, j, dur, S_EMPTY, e + 1)
-        row[7] = env.now
-        fl.incoming[j] -= 1
-        fl.park(self, j)
+        for j, e in path:
+            direction = 1 if fl.src[e] == k else -1
+            row = [self.id, e + 1, k + 1, j + 1, direction, EMPTY, env.now, math.nan, ""]
+            fl.trips.append(row)
+            dur = fl.transit.trip(e)
+            if self.next_fail == math.inf:
+                ax, ay = fl.pos[k]
+                bx, by = fl.pos[j]
+                self.set_state(S_EMPTY, env.now, ax, ay, bx, by, e + 1)
+                if dur > 0:
+                    yield env.timeout(dur)
+            else:
+                yield from self._travel(k, j, dur, S_EMPTY, e + 1)
+            row[7] = env.now
+            k = j
+        fl.incoming[k] -= 1
+        fl.park(self, k)
 
 
 class PhysicalFloor(Floor):
@@ -237,6 +243,7 @@ class PhysicalFloor(Floor):
         for e, (s, d) in enumerate(zip(self.src, self.dst, strict=True)):
             self.neighbours[s].append((d, e))
             self.neighbours[d].append((s, e))
+        self.callers = [self._caller_paths(k) for k in range(self.n)]
         self.shortfall = {"outflow": 0.0, "inflow": 0.0, "disturbance": 0.0}
         fleet = (
             cfg.fleet
@@ -351,15 +358,33 @@ class PhysicalFloor(Floor):
         return best
 
     def call_vehicle(self, k: int) -> None:
-        """PP ``k`` lacked a vehicle: call one from a neighbour with more parked than needed."""
-        for j, e in self.neighbours[k]:
+        """PP ``k`` lacked a vehicle: call one from the nearest PP (at most
+        :data:`CALL_RADIUS` routes away) that has more parked than its demand."""
+        for j, path in self.callers[k]:
             pool = self.pools[j]
             if pool and self.unmet(j) < -DEMAND_EPS:
                 v = pool.pop()
                 v.token += 1
                 self.incoming[k] += 1
-                v.wake.succeed((_MOVE, k, e))
+                v.wake.succeed((_MOVE, path))
                 return
+
+    def _caller_paths(self, k: int) -> list[tuple[int, tuple[tuple[int, int], ...]]]:
+        """PPs within :data:`CALL_RADIUS` routes of ``k`` (either direction), nearest first,
+        each with its path of ``(next PP, route)`` hops toward ``k`` (breadth-first)."""
+        paths: dict[int, tuple[tuple[int, int], ...]] = {k: ()}
+        frontier = [k]
+        out = []
+        for _ in range(CALL_RADIUS):
+            nxt = []
+            for p in frontier:
+                for j, e in self.neighbours[p]:
+                    if j not in paths:
+                        paths[j] = ((p, e), *paths[p])
+                        out.append((j, paths[j]))
+                        nxt.append(j)
+            frontier = nxt
+        return out
 
     def dispatch(self, e: int, a: int) -> None:
         s, d = self.src[e], self.dst[e]
