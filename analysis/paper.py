@@ -61,6 +61,7 @@ TABLE_METRICS = (
     "settling_step",
     "recovery_150",
     "negative_steps",
+    "mass_balance_error",
 )
 
 
@@ -118,12 +119,16 @@ class PaperResult:
         return pd.DataFrame(rows)
 
 
-def _case_metrics(sc: Scenario, levels: np.ndarray) -> tuple[pd.DataFrame, dict, dict]:
+def _case_metrics(
+    sc: Scenario, levels: np.ndarray, in_transit: np.ndarray | None = None
+) -> tuple[pd.DataFrame, dict, dict]:
     cons = mt.consensus_value(
         sc.factory.x0, levels.shape[1] - 1, sc.flow_vector(), sc.disturbance_table()
     )
     ds = sorted({d.step for d in sc.disturbances})
     per = mt.run_metrics(levels, disturbance_steps=ds, consensus=cons)
+    # Mass balance: buffers + in transit against initial + flows + disturbances (2N c(t)).
+    per["mass_balance_error"] = mt.mass_balance_error(levels, cons * levels.shape[2], in_transit)
     est = {c: mean_ci(per[c].to_numpy(dtype=float)) for c in per.columns if c != "replicate"}
     by_tol: dict[float, dict[str, Estimate]] = {}
     for tol in SETTLE_TOLERANCES:
@@ -199,7 +204,10 @@ def run_paper(
             t0 = time.perf_counter()
             res = simulate_aggregate(sc, replicates, seed=seed, steps=steps, detail=())
             lv = np.ascontiguousarray(res.levels)
-            per, est, by_tol = _case_metrics(sc, lv)
+            transit = np.asarray(res.in_transit)
+            if transit.shape != lv.shape[:2]:  # stored (T+1, R): one column per replicate
+                transit = transit.T
+            per, est, by_tol = _case_metrics(sc, lv, transit)
             d = design(sc.factory, sc.control, sc.transport.delays).to_dict()
             runs[case] = CaseRun(case, sc, per, est, by_tol, d, time.perf_counter() - t0)
             levels[case] = lv
@@ -242,19 +250,22 @@ def _report(res: PaperResult) -> str:
         "averaged over the 12 buffers; *spread_window* = population standard deviation of the 12 levels, averaged over "
         "steps 250-300 (how far from consensus the levels sit); *settling step* = first step from which the spread stays "
         f"<= {mt.SETTLE_TOL} units until the disturbance at step 150; *recovery* = steps after 150 until it stays <= "
-        f"{mt.SETTLE_TOL} units again. Units: units of material, steps.",
+        f"{mt.SETTLE_TOL} units again; *negative steps* = steps with some buffer below 0; *mass balance error* = "
+        "largest |buffers + in transit - (initial + flows + disturbances)|. Units: units of material, steps.",
         "",
         "## Table 1 with ensemble metrics",
         "",
-        "| case | law | delay | d_n | delta | fluctuation | spread_window | settling step | recovery after 150 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| case | law | delay | d_n | delta | fluctuation | spread_window | settling step | recovery after 150 "
+        "| negative steps | mass balance error |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for _, r in table.iterrows():
         run = res.cases[r.case]
         e = run.estimates
         lines.append(
             f"| {r.case} | {r.law} | {r.delay_steps} | {r.nominal_delay} | {r.delta:.4g} | {e['fluctuation']} | "
-            f"{e['spread_window']} | {e['settling_step']} | {e['recovery_150']} |"
+            f"{e['spread_window']} | {e['settling_step']} | {e['recovery_150']} | {e['negative_steps']} | "
+            f"{e['mass_balance_error'].mean:.2g} |"
         )
     lines += [
         "",

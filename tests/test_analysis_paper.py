@@ -85,7 +85,13 @@ def test_write_paper_outputs(tmp_path):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = pd.read_csv(tmp_path / "table1.csv", dtype={"case": str})
     assert list(table.case) == list(CASES)
-    for m in ("fluctuation", "settling_step", "recovery_150", "negative_steps"):
+    for m in (
+        "fluctuation",
+        "settling_step",
+        "recovery_150",
+        "negative_steps",
+        "mass_balance_error",
+    ):
         assert {f"{m}_mean", f"{m}_ci_low", f"{m}_ci_high"} <= set(table.columns)
     report = (tmp_path / "report.md").read_text()
     for text in res.claims.text.unique():
@@ -97,3 +103,9 @@ def test_write_paper_outputs(tmp_path):
 def test_cli_paper_rejects_one_replicate(tmp_path):
     assert main(["paper", "--replicates", "1", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_mass_balance_holds_in_every_case(small):
+    # The aggregate model conserves material (buffers + in transit) to rounding.
+    for case, run in small.cases.items():
+        assert run.per_replicate["mass_balance_error"].max() < 1e-9, case
