@@ -137,3 +137,60 @@ def test_positions_stay_on_the_floor(case):
     trips = res.trips()
     done = trips[(trips["kind"] == "loaded") & trips["arrive"].notna()]
     assert done["arrive"].sub(done["depart"]).nunique() > 10  # jittered, real-valued transits
+
+
+def saturated_line(n: int, outputs: list[float], fleet: int, steps: int = 12):
+    """A line 1 -> ... -> n with transits of 2 steps and guidance exactly 0 or +-1."""
+    from swarmsim.control.spec import ControlSpec
+    from swarmsim.factory import Factory, line
+    from swarmsim.scenario.model import Scenario, TransportSpec
+
+    f = Factory.from_graph(line(n), h=0.1, input_levels=0.0, output_levels=outputs)
+    spec = ControlSpec(law="procedure1", normalizer="linear", gain=1.0, delta=1.0, theta_max=1e-9)
+    return Scenario(
+        name="line",
+        steps=steps,
+        seed=1,
+        factory=f,
+        control=spec,
+        transport=TransportSpec("fixed", np.full(n - 1, 2)),
+        vehicles={"mode": "physical", "fleet": fleet},
+    )
+
+
+def served(trips):
+    rows = trips[trips["kind"] != "lost"]
+    return [
+        (r.vehicle, r.route, r.origin, r.destination, r.direction, r.kind, r.depart, r.arrive)
+        for r in rows.itertuples()
+    ]
+
+
+def test_trace_one_vehicle_serves_two_routes_and_returns_empty():
+    # Routes 1 -> 2 and 2 -> 3 both fire every step; the only vehicle starts at PP 1.
+    res = simulate_vehicles(saturated_line(3, [30.0, 30.0, 0.0], fleet=1), seed=1)
+    got = served(res.trips())
+    assert got[:5] == [
+        (0, 1, 1, 2, 1, "loaded", 0.125, 2.125),  # PP 2 needs a vehicle: it parks there
+        (0, 2, 2, 3, 1, "loaded", 2.125, 4.125),  # and takes route 2's next dispatch
+        (0, 2, 3, 2, -1, "empty", 4.125, 6.125),  # PP 3 has no demand: back to PP 2
+        (0, 2, 2, 3, 1, "loaded", 6.125, 8.125),
+        (0, 2, 3, 2, -1, "empty", 8.125, 10.125),
+    ]
+    lost = res.trips().query("kind == 'lost'")
+    assert (lost["reason"] == "no_vehicle").all() and len(lost) > 10
+
+
+def test_trace_a_vehicle_is_called_from_two_routes_away():
+    # Only PP 3 holds stock: route 3 -> 4 fires +1 and, once production has moved part of
+    # O^3 into I^3 (x_I^3(1) = 3), route 2 -> 3 fires -1: both pick up at PP 3. The vehicle
+    # parked at PP 1 is called there, two routes away, and serves route 2's reverse trip
+    # first (ties go in route order): a real unit from I^3 to O^2.
+    res = simulate_vehicles(saturated_line(4, [0.0, 0.0, 30.0, 0.0], fleet=1), seed=1)
+    got = served(res.trips())
+    assert got[:3] == [
+        (0, 1, 1, 2, 1, "empty", 0.125, 2.125),
+        (0, 2, 2, 3, 1, "empty", 2.125, 4.125),
+        (0, 2, 3, 2, -1, "loaded", 4.125, 6.125),
+    ]
+    assert res.levels[0, 7, 3] == pytest.approx(res.levels[0, 6, 3] * 0.9 + 1.0)  # O^2 got it
