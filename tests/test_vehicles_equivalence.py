@@ -12,6 +12,8 @@ The same machinery must notice a semantic slip: with every transit one step long
 
 from __future__ import annotations
 
+import dataclasses
+
 import networkx as nx
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ from scipy import stats
 
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.scenario.loader import load_scenario
+from swarmsim.scenario.model import TransportSpec
 from swarmsim.vehicles import simulate_vehicles
 
 #: Family-wise false-alarm rate per scenario (Bonferroni over its tests).
@@ -92,6 +95,16 @@ def test_equivalence(name):
         assert len(set(sc.transport.delays.tolist())) > 1
     n_bad, p_min, n = rejected(sc, SLOW_REPLICATES)
     assert n_bad == 0, f"{name}: {n_bad} of {n} tests rejected (smallest p = {p_min:.3g})"
+
+
+@pytest.mark.slow
+def test_equivalence_with_per_trip_delays():
+    """Case 2-2's factory with a delay drawn anew for every dispatch, uniform in [3, 7]."""
+    sc = load_scenario("paper/case-2-2")
+    m = sc.factory.n_routes
+    sc = dataclasses.replace(sc, transport=TransportSpec("trip", np.full(m, 7), low=3, high=7))
+    n_bad, p_min, n = rejected(sc, SLOW_REPLICATES)
+    assert n_bad == 0, f"per-trip delays: {n_bad} of {n} tests rejected (smallest p = {p_min:.3g})"
 
 
 @pytest.mark.slow
