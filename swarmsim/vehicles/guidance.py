@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
+from operator import mul
 
 from swarmsim.control.controller import RouteControllers
 from swarmsim.theory.compensator import DelayCompensator
@@ -65,37 +66,47 @@ class LocalSensor:
     of O^i at t)]`` (signed: a virtual -1 counts -1). Only local data are used.
     """
 
-    __slots__ = ("_coef", "_hist", "_x")
+    __slots__ = ("_c", "_hi", "_ho", "_x")
 
     def __init__(self, comp: DelayCompensator | None) -> None:
         if comp is None:
             self._x = (1.0, 0.0, 0.0, 1.0)
-            self._coef: list[tuple[float, float, float, float]] = []
-            self._hist: deque | None = None
+            self._hi: deque | None = None
+            self._ho: deque | None = None
+            self._c: tuple = ()
             return
         c = comp.C_blocks
+        d = comp.d
         self._x = tuple(float(v) for v in c[0].ravel())
-        # self._coef[lag - 1] multiplies u(t - lag); C_{j+1} multiplies u(t - d + j - 1).
-        self._coef = [
-            tuple(float(v) for v in c[comp.d - lag + 1].ravel()) for lag in range(1, comp.d + 1)
-        ]
-        # Newest first: hist[0] = u(t-1). Before the run nothing was dispatched.
-        self._hist = deque([(0.0, 0.0)] * comp.d, maxlen=comp.d)
+        # Lag ``lag`` (u(t - lag), lag = 1..d) is multiplied by C_{d - lag + 2}, i.e.
+        # C_blocks[d - lag + 1]; newest first, as the histories below.
+        blocks = [c[d - lag + 1] for lag in range(1, d + 1)]
+        # (y_I from u_I, y_O from u_I, y_I from u_O, y_O from u_O), per lag.
+        self._c = tuple(tuple(float(b[a, k]) for b in blocks) for k in (0, 1) for a in (0, 1))
+        # Before the run nothing was dispatched. Prop. 8's blocks only weigh the delayed
+        # (input) part, so the output history is kept only when some weight needs it.
+        self._hi = deque([0.0] * d, maxlen=d)
+        self._ho = deque([0.0] * d, maxlen=d) if any(self._c[2]) or any(self._c[3]) else None
 
     @property
     def compensated(self) -> bool:
-        return self._hist is not None
+        return self._hi is not None
 
     def read(self, xi: float, xo: float, u_prev: tuple[float, float]) -> tuple[float, float]:
         """``(y_I, y_O)`` at step t from ``x^i(t)`` and ``u^i(t-1)`` (pushed into the history)."""
         a, b, c, d = self._x
         yi = a * xi + b * xo
         yo = c * xi + d * xo
-        hist = self._hist
-        if hist is None:
+        hi = self._hi
+        if hi is None:
             return yi, yo
-        hist.appendleft(u_prev)
-        for (a, b, c, d), (ui, uo) in zip(self._coef, hist, strict=True):
-            yi += a * ui + b * uo
-            yo += c * ui + d * uo
+        hi.appendleft(u_prev[0])
+        cii, coi, cio, coo = self._c
+        yi += sum(map(mul, cii, hi))
+        yo += sum(map(mul, coi, hi))
+        ho = self._ho
+        if ho is not None:
+            ho.appendleft(u_prev[1])
+            yi += sum(map(mul, cio, ho))
+            yo += sum(map(mul, coo, ho))
         return yi, yo
