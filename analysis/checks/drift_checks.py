@@ -327,7 +327,7 @@ def _result(
     what = {
         "visited": "visited states (flows and disturbances off)",
         "random": "random states",
-        "adversarial": "adversarial search",
+        "adversarial": "adversarial search results",
     }[kind]
     details = pd.DataFrame({"drift": drifts, "V": v})
     if worst <= tol:
