@@ -366,3 +366,11 @@ def test_with_levels_keeps_structure(paper_cycle):
     np.testing.assert_array_equal(f.routes, paper_cycle.routes)
     with pytest.raises(FactoryError, match="PP 6"):
         paper_cycle.with_levels(1.0, [1, 2, 3, 4, 5, float("nan")])
+
+
+@pytest.mark.parametrize("n", range(2, 30))
+def test_grid_every_pp_sends_and_receives(n):
+    from swarmsim.factory.topologies import grid as grid_graph
+
+    g = grid_graph(n)
+    assert all(g.out_degree(v) >= 1 and g.in_degree(v) >= 1 for v in g), list(g.edges)

@@ -1,7 +1,15 @@
 """Factory topology: PPs, routes, the matrices A and B, layouts."""
 
 from swarmsim.factory.factory import Factory, input_row, output_row
-from swarmsim.factory.topologies import TOPOLOGIES, build_topology, cycle, grid, line, random_factory, star
+from swarmsim.factory.topologies import (
+    TOPOLOGIES,
+    build_topology,
+    cycle,
+    grid,
+    line,
+    random_factory,
+    star,
+)
 
 __all__ = [
     "TOPOLOGIES",

@@ -75,7 +75,11 @@ def star(n: int) -> nx.DiGraph:
 
 def grid(n: int) -> nx.DiGraph:
     """``n`` PPs on a near-square grid, routes to the right and downwards, and a
-    return route from the last PP to the first so that material can circulate."""
+    return route from the last PP to the first so that material can circulate.
+
+    When the last row is incomplete, a PP of the row above with neither a right nor a
+    down neighbour sends to the first PP of the last row, so that every PP has an outlet.
+    """
     _check_size("grid", n, 2)
     cols = math.ceil(math.sqrt(n))
     g = nx.DiGraph(name=f"grid-{n}")
@@ -88,6 +92,8 @@ def grid(n: int) -> nx.DiGraph:
             g.add_edge(i + 1, i + 2)
         if i + cols < n:
             g.add_edge(i + 1, i + 1 + cols)
+        elif c + 1 == cols and i + 1 < n:  # right edge, nothing below: feed the last row
+            g.add_edge(i + 1, (n - 1) // cols * cols + 1)
     if not g.has_edge(n, 1):
         g.add_edge(n, 1)
     return g
