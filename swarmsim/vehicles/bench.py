@@ -108,7 +108,8 @@ def busy_scenario(steps: int = 300, fleet: int = 80) -> Scenario:
 
 
 def large_scenario(n: int = 200, fleet: int = 5000, steps: int = 300) -> Scenario:
-    """(d): a seeded random factory of ``n`` PPs, transit from the layout at 10 m/step."""
+    """(d): a seeded random factory of ``n`` PPs (a spanning cycle plus chords), initial levels
+    0-40, the consensus law, trip times from the layout at 10 m/step with 10 % jitter."""
     g = random_factory(n, seed=7)
     rng = np.random.default_rng(7)
     f = Factory.from_graph(
@@ -122,7 +123,9 @@ def large_scenario(n: int = 200, fleet: int = 5000, steps: int = 300) -> Scenari
         steps=steps,
         seed=1,
         factory=f,
-        control=ControlSpec(law="procedure1", normalizer="arctan", gain=0.3, delta="min"),
+        # The consensus law has no dead zone, so the routes keep dispatching (about 14,000
+        # trips in 300 steps) instead of settling inside the dead zone of Procedure 1.
+        control=ControlSpec(law="consensus", normalizer="arctan", gain=0.3),
         transport=TransportSpec("fixed", np.zeros(f.n_routes, dtype=np.int64)),
         vehicles={
             "mode": "physical",
