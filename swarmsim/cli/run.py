@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shutil
 import time
 from pathlib import Path
@@ -14,6 +15,8 @@ from swarmsim.io import write_json, write_parquet, write_text
 __all__ = ["register", "run"]
 
 MODELS = ("aggregate", "vehicle")
+#: Vehicle position sampling (control steps) when a rerun recording is asked for.
+RERUN_POSITION_INTERVAL = 0.25
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -96,13 +99,20 @@ def simulate(args: argparse.Namespace, scenario, update):
         return simulate_aggregate(
             scenario, args.replicates, seed, steps, detail=detail, progress=update
         )
-    from swarmsim.vehicles import simulate_vehicles
+    from swarmsim.vehicles import VehicleConfig, simulate_vehicles
 
+    config = VehicleConfig.from_table(
+        scenario.vehicles, source=scenario.source, factory=scenario.factory
+    )
+    if args.rerun is not None and config.position_interval > RERUN_POSITION_INTERVAL:
+        # the recording shows vehicles moving along their routes: sample at least 4 times a step
+        config = dataclasses.replace(config, position_interval=RERUN_POSITION_INTERVAL)
     return simulate_vehicles(
         scenario,
         replicates=args.replicates,
         seed=seed,
         steps=steps,
+        config=config,
         mode=args.mode,
         fleet=args.fleet,
         detail=tuple(detail),
