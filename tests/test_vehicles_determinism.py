@@ -64,3 +64,15 @@ def test_progress_counts_replicate_steps(scenario):
     seen = []
     simulate_vehicles(scenario, replicates=3, seed=1, steps=40, progress=seen.append)
     assert sum(seen) == 3 * 40
+
+
+def test_same_seed_same_parquet_files(scenario, tmp_path):
+    from swarmsim.io import write_parquet
+
+    for k in (1, 2):
+        for name, frame in run(scenario, 21).tables().items():
+            write_parquet(frame, tmp_path / f"{k}" / f"{name}.parquet")
+    for name in ("trajectories", "trips"):
+        assert (tmp_path / "1" / f"{name}.parquet").read_bytes() == (
+            tmp_path / "2" / f"{name}.parquet"
+        ).read_bytes()
