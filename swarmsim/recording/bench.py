@@ -169,7 +169,11 @@ def run_benchmarks(quick: bool = False) -> list[dict[str, Any]]:
     """Recording benchmarks; ``quick`` shrinks them (100 vehicles, 50 steps, 20 PPs)."""
     fleet, steps, size = (100, 50, 20) if quick else (1000, 300, 200)
     with tempfile.TemporaryDirectory(prefix="swarmsim-rec-bench-") as tmp:
-        return _vehicle_level(Path(tmp), size, fleet, steps) + _synthetic(Path(tmp), fleet, steps)
+        rows = _vehicle_level(Path(tmp), size, fleet, steps) + _synthetic(Path(tmp), fleet, steps)
+    if quick:  # the target is stated for the full size; a smoke run does not judge it
+        for row in rows:
+            row["ok"] = None
+    return rows
 
 
 if __name__ == "__main__":
