@@ -147,7 +147,7 @@ def vehicle_rrd(tmp_path, cyc4, trips, routes_frame):
 def test_entity_paths(vehicle_rrd):
     paths = entity_paths(vehicle_rrd)
     want = {f"/buffers/pp{i}/{b}" for i in range(1, 5) for b in ("input", "output")}
-    want |= {f"/routes/r{k}" for k in range(1, 5)}
+    want |= {"/routes/u_c", "/routes/realized", "/routes/u_a"}
     want |= {
         "/factory/graph",
         "/factory/floor/pps",
@@ -197,9 +197,14 @@ def test_stability_series_computed_from_levels(vehicle_rrd):
 
 
 def test_route_series(vehicle_rrd):
-    t = rows(vehicle_rrd, "/routes/r1", "Scalars:scalars")
-    assert t.num_rows == T  # steps 0..T-1
-    vals = np.array(t.column("Scalars:scalars").to_pylist())  # [u_c, realized, u_a]
+    def route1(signal):
+        t = rows(vehicle_rrd, f"/routes/{signal}", "Scalars:scalars")
+        assert t.num_rows == T  # steps 0..T-1
+        cells = np.array(t.column("Scalars:scalars").to_pylist())
+        assert cells.shape == (T, 4)  # one series per route, in route order
+        return cells[:, 0]
+
+    vals = np.column_stack([route1("u_c"), route1("realized"), route1("u_a")])
     np.testing.assert_allclose(vals[:, 0], 0.1)
     assert vals[3, 2] == 1.0 and vals[:, 2].sum() == 1.0
     # realized = mean of u_a over the last 10 steps: 1/10 from step 3 to 12, 0 before and after

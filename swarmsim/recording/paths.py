@@ -14,6 +14,7 @@ __all__ = [
     "TRANSIT",
     "VEHICLES",
     "buffer_path",
+    "ROUTE_SIGNALS",
     "route_path",
 ]
 
@@ -43,6 +44,13 @@ def buffer_path(pp: int, buffer: str) -> str:
     return f"/buffers/pp{pp}/{buffer}"
 
 
-def route_path(route: int) -> str:
-    """Scalar series ``[u_c, realized, u_a]`` of a route; ``route`` is 1-based."""
-    return f"/routes/r{route}"
+#: The route signals: one entity per signal, holding one series per route (route order), so
+#: that a factory of many routes costs three entities rather than one per route.
+ROUTE_SIGNALS = ("u_c", "realized", "u_a")
+
+
+def route_path(signal: str) -> str:
+    """Scalar series of one route signal (``u_c``, ``realized`` or ``u_a``) for every route."""
+    if signal not in ROUTE_SIGNALS:
+        raise ValueError(f"route signal {signal!r}: allowed are {', '.join(ROUTE_SIGNALS)}")
+    return f"/routes/{signal}"

@@ -310,26 +310,28 @@ def _log_series(rec: rr.RecordingStream, plan: _Plan) -> None:
     if plan.u_c is not None:
         route_times = plan.step_times(np.arange(steps))
         realized = trailing_mean(np.nan_to_num(plan.u_a), REALIZED_WINDOW)
-        for k in range(f.n_routes):
-            path = paths.route_path(k + 1)
+        m = f.n_routes
+        signals = {
+            "u_c": (plan.u_c, "u_c", True),
+            "realized": (realized, f"realized ({REALIZED_WINDOW}-step mean u_a)", True),
+            "u_a": (np.nan_to_num(plan.u_a), "u_a", False),
+        }
+        for signal, (vals, label, visible) in signals.items():
+            path = paths.route_path(signal)
             rec.log(
                 path,
                 rr.SeriesLines(
-                    names=[
-                        f"r{k + 1} u_c",
-                        f"r{k + 1} realized ({REALIZED_WINDOW}-step mean u_a)",
-                        f"r{k + 1} u_a",
-                    ],
-                    visible_series=[True, True, False],
+                    names=[f"r{k + 1} {label}" for k in range(m)], visible_series=[visible] * m
                 ),
                 static=True,
                 strict=True,
             )
-            vals = np.stack([plan.u_c[:, k], realized[:, k], plan.u_a[:, k]], axis=1)
             rec.send_columns(
                 path,
                 indexes=route_times,
-                columns=rr.Scalars.columns(scalars=vals.ravel()).partition([3] * steps),
+                columns=rr.Scalars.columns(scalars=np.ascontiguousarray(vals).ravel()).partition(
+                    [m] * steps
+                ),
                 strict=True,
             )
     if plan.events is not None:
