@@ -8,13 +8,13 @@ __all__ = [
     "FRAMES",
     "GRAPH",
     "ROUTES_FLOOR",
+    "ROUTE_SIGNALS",
     "STABILITY_SPREAD",
     "STABILITY_V",
     "STOCK",
     "TRANSIT",
     "VEHICLES",
     "buffer_path",
-    "ROUTE_SIGNALS",
     "route_path",
 ]
 
