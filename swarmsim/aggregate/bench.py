@@ -110,24 +110,74 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         e2e_rate = comp["buffer_steps"] / comp["wall_s"]
         target = TARGETS.get(name)
         if target is not None:
-            rows.append(_row(f"{name} step loop", loop_rate, "buffer-steps/s", target, loop_rate >= target,
-                             f"loop {comp['loop_s']:.3f} s"))
-            rows.append(_row(f"{name} end to end", e2e_rate, "buffer-steps/s", None, None,
-                             f"wall {comp['wall_s']:.3f} s incl. seeding {comp['wall_s'] - comp['sim_s']:.3f} s"))
+            rows.append(
+                _row(
+                    f"{name} step loop",
+                    loop_rate,
+                    "buffer-steps/s",
+                    target,
+                    loop_rate >= target,
+                    f"loop {comp['loop_s']:.3f} s",
+                )
+            )
+            rows.append(
+                _row(
+                    f"{name} end to end",
+                    e2e_rate,
+                    "buffer-steps/s",
+                    None,
+                    None,
+                    f"wall {comp['wall_s']:.3f} s incl. seeding {comp['wall_s'] - comp['sim_s']:.3f} s",
+                )
+            )
         else:
             ok = comp["wall_s"] < CYCLE_TARGET_S if not quick else None
-            rows.append(_row(f"{name} wall", comp["wall_s"], "s", f"< {CYCLE_TARGET_S}", ok,
-                             f"{e2e_rate:.3g} buffer-steps/s"))
-        ok_mem = comp["peak_rss_mb"] < MEMORY_TARGET_MB if name.startswith("cycle") and not quick else None
-        rows.append(_row(f"{name} peak RSS", comp["peak_rss_mb"], "MiB",
-                         f"< {MEMORY_TARGET_MB:.0f}" if name.startswith("cycle") else None, ok_mem,
-                         f"mass balance {comp['mass_balance']:.1e}"))
+            rows.append(
+                _row(
+                    f"{name} wall",
+                    comp["wall_s"],
+                    "s",
+                    f"< {CYCLE_TARGET_S}",
+                    ok,
+                    f"{e2e_rate:.3g} buffer-steps/s",
+                )
+            )
+        ok_mem = (
+            comp["peak_rss_mb"] < MEMORY_TARGET_MB
+            if name.startswith("cycle") and not quick
+            else None
+        )
+        rows.append(
+            _row(
+                f"{name} peak RSS",
+                comp["peak_rss_mb"],
+                "MiB",
+                f"< {MEMORY_TARGET_MB:.0f}" if name.startswith("cycle") else None,
+                ok_mem,
+                f"mass balance {comp['mass_balance']:.1e}",
+            )
+        )
         if ref is not None:
             ref_rate = ref["buffer_steps"] / ref["sim_s"]
-            rows.append(_row(f"{name} NumPy reference", ref_rate, "buffer-steps/s", None, None,
-                             f"compiled/reference = {loop_rate / ref_rate:.1f}x (loop)"))
-    return rows  # fmt: skip
+            rows.append(
+                _row(
+                    f"{name} NumPy reference",
+                    ref_rate,
+                    "buffer-steps/s",
+                    None,
+                    None,
+                    f"compiled/reference = {loop_rate / ref_rate:.1f}x (loop)",
+                )
+            )
+    return rows
 
 
 def _row(name, value, unit, target, ok, note) -> dict:
-    return {"name": name, "value": float(value), "unit": unit, "target": target, "ok": ok, "note": note}
+    return {
+        "name": name,
+        "value": float(value),
+        "unit": unit,
+        "target": target,
+        "ok": ok,
+        "note": note,
+    }
