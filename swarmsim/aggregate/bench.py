@@ -15,6 +15,8 @@ import subprocess
 import sys
 import time
 
+from swarmsim.benchmarks import bench_row
+
 __all__ = ["CASES", "run_benchmarks"]
 
 #: name -> (scenario, replicates, steps, size override for a cycle, targets)
@@ -111,7 +113,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         target = TARGETS.get(name)
         if target is not None:
             rows.append(
-                _row(
+                bench_row(
                     f"{name} step loop",
                     loop_rate,
                     "buffer-steps/s",
@@ -121,7 +123,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
                 )
             )
             rows.append(
-                _row(
+                bench_row(
                     f"{name} end to end",
                     e2e_rate,
                     "buffer-steps/s",
@@ -133,7 +135,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         else:
             ok = comp["wall_s"] < CYCLE_TARGET_S if not quick else None
             rows.append(
-                _row(
+                bench_row(
                     f"{name} wall",
                     comp["wall_s"],
                     "s",
@@ -148,7 +150,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
             else None
         )
         rows.append(
-            _row(
+            bench_row(
                 f"{name} peak RSS",
                 comp["peak_rss_mb"],
                 "MiB",
@@ -160,7 +162,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         if ref is not None:
             ref_rate = ref["buffer_steps"] / ref["sim_s"]
             rows.append(
-                _row(
+                bench_row(
                     f"{name} NumPy reference",
                     ref_rate,
                     "buffer-steps/s",
@@ -170,14 +172,3 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
                 )
             )
     return rows
-
-
-def _row(name, value, unit, target, ok, note) -> dict:
-    return {
-        "name": name,
-        "value": float(value),
-        "unit": unit,
-        "target": target,
-        "ok": ok,
-        "note": note,
-    }

@@ -404,12 +404,7 @@ def simulate_aggregate(
     progress:
         Called with the number of replicate-steps done since the last call.
     """
-    seed = scenario.seed if seed is None else int(seed)
-    steps = scenario.steps if steps is None else int(steps)
-    if steps < 1:
-        raise ValueError(f"steps = {steps!r} must be >= 1")
-    if replicates < 1:
-        raise ValueError(f"replicates = {replicates!r} must be >= 1")
+    seed, steps = scenario.run_parameters(seed, steps, replicates)
     if backend not in ("compiled", "numpy"):
         raise ValueError(f"backend = {backend!r}: allowed are 'compiled', 'numpy'")
     detail = tuple(sorted({int(k) for k in detail if 0 <= int(k) < replicates}))

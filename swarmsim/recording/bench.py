@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from swarmsim.benchmarks import bench_row
 from swarmsim.factory.topologies import build_topology
 from swarmsim.recording.directory import levels_from_trajectories
 from swarmsim.recording.record import record_run
@@ -29,19 +30,6 @@ OVERHEAD_TARGET = 0.5
 
 #: Samples per step of the benchmark recordings (the recording's default).
 SAMPLES_PER_STEP = 4
-
-
-def _figure(
-    name: str, value: float, unit: str, target: str | None = None, ok=None, note: str = ""
-) -> dict:
-    return {
-        "name": name,
-        "value": float(value),
-        "unit": unit,
-        "target": target,
-        "ok": ok,
-        "note": note,
-    }
 
 
 def _bench_scenario(size: int, fleet: int, steps: int, seed: int = 1):
@@ -82,7 +70,7 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int) -> list[dict]:
         from swarmsim.vehicles import simulate_vehicles
     except ImportError as exc:  # the vehicle level is optional for this benchmark
         return [
-            _figure(
+            bench_row(
                 "recording/vehicle_run_s",
                 float("nan"),
                 "s",
@@ -107,22 +95,22 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int) -> list[dict]:
     what = f"{fleet} vehicles, {steps} steps, random {size}-PP factory, physical mode"
     ratio = rec_s / run_s
     return [
-        _figure(
+        bench_row(
             "recording/vehicle_run_s", run_s, "s", note=f"{what}: simulate_vehicles + tables()"
         ),
-        _figure(
+        bench_row(
             "recording/vehicle_record_s",
             rec_s,
             "s",
             note=f"record_run of that run, {len(tabs['trips'])} trips",
         ),
-        _figure(
+        bench_row(
             "recording/vehicle_rrd_MB",
             size_mb,
             "MB",
             note=f"{SAMPLES_PER_STEP} position samples per step",
         ),
-        _figure(
+        bench_row(
             "recording/vehicle_overhead_ratio",
             ratio,
             "x run",
@@ -155,13 +143,13 @@ def _synthetic(tmp: Path, fleet: int, steps: int) -> list[dict]:
     )
     what = f"{fleet} synthetic vehicles, {steps} steps, paper cycle"
     return [
-        _figure(
+        bench_row(
             "recording/synthetic_record_s",
             rec_s,
             "s",
             note=f"{what}; no simulator run to compare with",
         ),
-        _figure("recording/synthetic_rrd_MB", size_mb, "MB", note=what),
+        bench_row("recording/synthetic_rrd_MB", size_mb, "MB", note=what),
     ]
 
 

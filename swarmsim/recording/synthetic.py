@@ -16,6 +16,7 @@ from swarmsim.factory.factory import Factory
 from swarmsim.recording.floor import FloorLayout
 from swarmsim.recording.motion import sample_ticks, tracks_from_trips
 from swarmsim.recording.palette import STATES
+from swarmsim.vehicles.replicate import TRIP_COLUMNS
 
 __all__ = ["synthetic_positions", "synthetic_trips"]
 
@@ -48,16 +49,7 @@ def synthetic_trips(
             here, t = there, arrive + float(rng.integers(0, max_wait + 1))
     return pd.DataFrame(
         rows,
-        columns=[
-            "vehicle",
-            "route",
-            "origin",
-            "destination",
-            "direction",
-            "kind",
-            "depart",
-            "arrive",
-        ],
+        columns=list(TRIP_COLUMNS),
     )
 
 

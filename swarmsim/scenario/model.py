@@ -104,6 +104,19 @@ class Scenario:
     source: str = "<memory>"
     path: Path | None = None
 
+    def run_parameters(
+        self, seed: int | None, steps: int | None, replicates: int
+    ) -> tuple[int, int]:
+        """The ``(seed, steps)`` of a run of ``replicates`` replicates: the scenario's own
+        where None is given; ValueError when steps or replicates are below 1."""
+        seed = self.seed if seed is None else int(seed)
+        steps = self.steps if steps is None else int(steps)
+        if steps < 1:
+            raise ValueError(f"steps = {steps!r} must be >= 1")
+        if replicates < 1:
+            raise ValueError(f"replicates = {replicates!r} must be >= 1")
+        return seed, steps
+
     def flow_vector(self) -> np.ndarray:
         """``(2N,)`` exogenous inflow per step (negative takes material out)."""
         v = np.zeros(self.factory.n_buffers)

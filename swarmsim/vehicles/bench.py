@@ -26,6 +26,7 @@ import networkx as nx
 import numpy as np
 import simpy
 
+from swarmsim.benchmarks import bench_row
 from swarmsim.control.spec import ControlSpec
 from swarmsim.factory import Factory, random_factory
 from swarmsim.scenario.model import Scenario, TransportSpec
@@ -170,23 +171,14 @@ def large_run() -> dict:
     }
 
 
-def _row(name, value, unit, target=None, ok=None, note=""):
-    return {
-        "name": name,
-        "value": float(value),
-        "unit": unit,
-        "target": target,
-        "ok": ok,
-        "note": note,
-    }
-
-
 def run_benchmarks(quick: bool = False) -> list[dict]:
     """Run (a)-(d); ``quick`` shrinks every size (for a smoke test), targets are then not judged."""
     rows = []
     n_a = 10**5 if quick else 10**6
     ev = bare_simpy(n_a)
-    rows.append(_row("simpy_bare_timeouts", ev, "events/s", note=f"one process, {n_a:,} timeouts"))
+    rows.append(
+        bench_row("simpy_bare_timeouts", ev, "events/s", note=f"one process, {n_a:,} timeouts")
+    )
     # (b) and (c) alternate, best of REPEATS each: the machine is shared, and the ratio
     # should compare the two codes, not two moments of the machine's load.
     repeats = 1 if quick else REPEATS
@@ -198,11 +190,11 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         if run["trips"] / run["wall"] > trips_s:
             trips_s, vl = run["trips"] / run["wall"], run
     note = f"60 vehicles, 6 stations, always busy; best of {repeats}"
-    rows.append(_row("simpy_shuttle_ring", ring, "trips/s", note=note))
+    rows.append(bench_row("simpy_shuttle_ring", ring, "trips/s", note=note))
     ratio = trips_s / ring
     judge = None if quick else True
     rows.append(
-        _row(
+        bench_row(
             "vehicle_level_trips",
             trips_s,
             "trips/s",
@@ -211,7 +203,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         )
     )
     rows.append(
-        _row(
+        bench_row(
             "vehicle_level_events",
             vl["events"] / vl["wall"],
             "events/s",
@@ -219,7 +211,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         )
     )
     rows.append(
-        _row(
+        bench_row(
             "vehicle_level_utilisation",
             vl["utilisation"],
             "fraction",
@@ -229,7 +221,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         )
     )
     rows.append(
-        _row(
+        bench_row(
             "vehicle_vs_shuttle_ratio",
             ratio,
             "ratio",
@@ -243,7 +235,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         t0 = time.perf_counter()
         simulate_vehicles(small, replicates=1, seed=3, detail=())
         rows.append(
-            _row(
+            bench_row(
                 "large_factory_wall",
                 time.perf_counter() - t0,
                 "s",
@@ -260,7 +252,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
     big = json.loads(out.stdout.strip().splitlines()[-1])
     note = f"{big['pps']} PPs, {big['routes']} routes, {big['fleet']} vehicles, 300 steps, {big['trips']:,} trips"
     rows.append(
-        _row(
+        bench_row(
             "large_factory_wall",
             big["wall_s"],
             "s",
@@ -270,7 +262,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         )
     )
     rows.append(
-        _row(
+        bench_row(
             "large_factory_peak_memory",
             big["peak_bytes"],
             "bytes",

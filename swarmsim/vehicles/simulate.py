@@ -81,12 +81,7 @@ def simulate_vehicles(
         Test hook, not for use: add this many steps to every transit, so that a test can
         show that the equivalence check notices a delay one step off.
     """
-    seed = scenario.seed if seed is None else int(seed)
-    steps = scenario.steps if steps is None else int(steps)
-    if steps < 1:
-        raise ValueError(f"steps = {steps!r} must be >= 1")
-    if replicates < 1:
-        raise ValueError(f"replicates = {replicates!r} must be >= 1")
+    seed, steps = scenario.run_parameters(seed, steps, replicates)
     if config is None:
         config = VehicleConfig.from_table(
             scenario.vehicles, source=scenario.source, factory=scenario.factory
