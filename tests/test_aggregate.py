@@ -158,6 +158,14 @@ def test_detail_records_the_controller_and_the_actuator():
     assert np.abs(res.u_c).max() <= 1.0
 
 
+#: The paper's factory (Section V), written out here rather than read from a scenario file.
+PAPER_FACTORY = {
+    "topology": "cycle",
+    "size": 6,
+    "production_gain": 0.1,
+    "input_levels": [15, 40, 30, 10, 5, 2],
+    "output_levels": [27, 25, 2, 15, 30, 17],
+}
 PAPER = ["case-1", "case-2-1", "case-2-2", "case-2-3", "case-3-1", "case-3-2", "case-3-3"]
 
 
@@ -198,13 +206,7 @@ def test_disturbance_is_applied_to_x_at_its_step():
             "name": "q",
             "steps": 150,
             "seed": sc.seed,
-            "factory": {
-                "topology": "cycle",
-                "size": 6,
-                "production_gain": 0.1,
-                "input_levels": [15, 40, 30, 10, 5, 2],
-                "output_levels": [27, 25, 2, 15, 30, 17],
-            },
+            "factory": PAPER_FACTORY,
             "control": {"law": "procedure1", "normalizer": "arctan", "gain": 0.3},
             "flows": [
                 {"pp": 1, "buffer": "input", "rate": 0.05},
@@ -224,19 +226,12 @@ def test_disturbance_is_applied_to_x_at_its_step():
 def test_one_step_mean_is_the_expected_actuator_output():
     """E[x(1)] = A x(0) + B u_c(x(0)) (+ flows): one step of 20,000 replicates, per buffer
     a z-test of the sample mean against the exact value, Bonferroni over the 12 buffers."""
-    sc = load_scenario(resolve_scenario("paper/case-2-1"))
     sc = parse_scenario(
         {
             "name": "one",
             "steps": 1,
             "seed": 2,
-            "factory": {
-                "topology": "cycle",
-                "size": 6,
-                "production_gain": 0.1,
-                "input_levels": [15, 40, 30, 10, 5, 2],
-                "output_levels": [27, 25, 2, 15, 30, 17],
-            },
+            "factory": PAPER_FACTORY,
             "control": {"law": "consensus", "normalizer": "arctan", "gain": 0.05},
             "transport": {"delay": 0},
         },
