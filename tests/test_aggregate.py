@@ -301,3 +301,74 @@ def test_property_random_factories(n, topo, law, h, gain, delay, seed):
     assert np.all(np.isfinite(a.levels))
     assert np.abs(a.mass_balance_error()).max() <= MASS_TOL * max(1.0, np.abs(a.levels).max())
     np.testing.assert_array_equal(a.levels, b.levels)
+
+
+def compensated_guidance(sc, res, k: int, shift: int = 0) -> np.ndarray:
+    """``u_c`` of detailed replicate ``k`` recomputed from outside the simulator: each PP's
+    :meth:`DelayCompensator.output` of its levels and its own dispatch history ``u^i``
+    (NOTES.md: ``[units sent toward I^i; -(units sent out of O^i)]``), read from ``res.u_a``.
+    ``shift`` moves the history by that many steps (a deliberately wrong reading)."""
+    from swarmsim.theory import design
+
+    f = sc.factory
+    dsg = design(f, sc.control, sc.transport.delays)
+    ua = res.u_a[k]  # (T, M)
+    steps, n = ua.shape[0], f.n_pp
+    u = np.zeros((steps, n, 2))
+    for e, (s, d) in enumerate(f.routes.tolist()):
+        u[:, d, 0] += ua[:, e]
+        u[:, s, 1] -= ua[:, e]
+    out = np.empty((steps, f.n_routes))
+    for t in range(steps):
+        x = res.levels[k, t].reshape(n, 2)
+        y = x.copy()
+        for i, comp in enumerate(dsg.compensators):
+            if comp is None:
+                continue
+            hist = np.zeros((comp.d, 2))  # hist[j] = u(t - d + j); nothing before step 0
+            for j in range(comp.d):
+                lag = comp.d - j + shift
+                if 1 <= lag <= t:
+                    hist[j] = u[t - lag, i]
+            y[i] = comp.output(x[i], hist)
+        y_c = y[f.route_source, 1] - y[f.route_dest, 0]
+        out[t] = dsg.controllers.guidance(y_c)
+    return out
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_procedure2_controllers_read_each_pps_own_compensator(backend):
+    """Under procedure2 the route controllers read y_c = y_O^s - y_I^d with y the output of
+    each PP's compensator (41) at its own nominal delay d_n (here unequal, and not the true
+    delay 3), built from that PP's local dispatch history only."""
+    sc = scenario("procedure2", 3, size=4, steps=40, nominal_delay=[3, 1, 5, 2])
+    res = simulate_aggregate(sc, replicates=2, backend=backend, detail=(0, 1))
+    assert np.abs(res.u_a).sum() > 10  # dispatches happen, so the history matters
+    for k in range(2):
+        np.testing.assert_allclose(res.u_c[k], compensated_guidance(sc, res, k), atol=1e-12)
+    # the same check rejects a compensator fed with the history one step late
+    assert np.abs(res.u_c[0] - compensated_guidance(sc, res, 0, shift=1)).max() > 1e-3
+
+
+def test_replicate_streams_follow_the_spawn_tree():
+    """docs/architecture.md: stream k of replicate r is
+    SeedSequence(seed).spawn(R)[r].spawn(len(names))[k], whatever R and first are."""
+    from swarmsim.rng import replicate_seeds, replicate_streams
+
+    names = ("actuator", "delay", "fleet")
+    for seed in (0, 7, 2**70 + 3):
+        kids = np.random.SeedSequence(seed).spawn(9)
+        got = replicate_streams(seed, 4, names, first=5)
+        for r, streams in zip(range(5, 9), got, strict=True):
+            leaves = kids[r].spawn(len(names))
+            for k, name in enumerate(names):
+                want = np.random.default_rng(leaves[k]).random(8)
+                np.testing.assert_array_equal(streams[name].random(8), want)
+        seeds = replicate_seeds(seed, 9)
+        assert [s.spawn_key for s in seeds] == [c.spawn_key for c in kids]
+        assert np.array_equal(seeds[3].generate_state(4), kids[3].generate_state(4))
+    # and the check can fail: a different child gives different numbers
+    assert not np.array_equal(
+        replicate_streams(1, 1, names, first=1)[0]["actuator"].random(8),
+        replicate_streams(1, 1, names, first=0)[0]["actuator"].random(8),
+    )
