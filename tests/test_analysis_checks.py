@@ -165,22 +165,41 @@ def run_cli(capsys, *args):
     ],
 )
 def test_counterexamples_are_reported_violated_with_a_state(capsys, file, violated):
-    status, out = run_cli(
-        capsys, f"{COUNTER}/{file}.toml", "--json", "--no-montecarlo", "--random-states", "3000"
-    )
+    args = [f"{COUNTER}/{file}.toml", "--json", "--no-montecarlo", "--random-states", "3000"]
+    extra_only = file == "procedure2-nominal-below-true"
+    # The nominal-below-true counterexample breaks a hypothesis, not a bound: only the extra
+    # robustness check fails, and only strict mode turns that into exit status 1.
+    status, out = run_cli(capsys, *args, *(["--strict"] if extra_only else []))
     rep = json.loads(out)
-    assert status == 1 and rep["exit_status"] == 1 and rep["verdict"] == VIOLATED
+    assert status == 1 and rep["exit_status"] == 1
+    assert rep["verdict"] == (HOLDS if extra_only else VIOLATED)
     checks = {c["name"]: c for c in rep["checks"]}
     for name in violated:
         assert checks[name]["verdict"] == VIOLATED, name
+        assert checks[name]["kind"] == ("extra" if name.startswith("plant") else "proposition")
         assert checks[name]["violating_state"], name
         if name.startswith(("prop", "plant")):
             assert checks[name]["violating_state"]["drift"] > 0
-    if file == "procedure2-nominal-below-true":
+    if extra_only:
+        assert rep["extra_verdict"] == VIOLATED and rep["certified_by"] == []
         assert (
             checks["prop9"]["verdict"] == NOT_APPLICABLE
             and "nominal 2" in checks["prop9"]["reason"]
         )
+
+
+def test_extra_check_is_labelled_and_sets_the_exit_status_only_when_strict(capsys):
+    # Case 3-3 (d_n = 12, true delays 8-11): no proposition is violated, none certifies it,
+    # and Prop. 9's storage function increases on the true plant (an extra check).
+    args = ["paper/case-3-3", "--no-montecarlo", "--random-states", "500"]
+    status, out = run_cli(capsys, *args)
+    assert status == 0
+    props, extras = out.split("Extra robustness checks (not propositions of the paper")
+    assert "not certified" in props and "plant9" not in props
+    assert "[not applicable] Prop. 9 (49)" in props
+    assert "unless --strict" in extras and "[   violated   ]" in extras
+    assert "violating state for plant9.visited [extra]" in extras
+    assert run_cli(capsys, *args, "--strict")[0] == 1
 
 
 def test_half_delta_drift_is_positive_by_a_clear_amount():
@@ -191,9 +210,11 @@ def test_half_delta_drift_is_positive_by_a_clear_amount():
 
 
 def test_paper_cases_exit_status(capsys):
-    assert run_cli(capsys, "paper/case-1", "--no-montecarlo", "--random-states", "2000")[0] == 0
+    status, out = run_cli(capsys, "paper/case-1", "--no-montecarlo", "--random-states", "2000")
+    assert status == 0 and "stability certified by Prop. 6, Prop. 7 (30)" in out
     status, out = run_cli(capsys, "paper/case-2-2", "--no-montecarlo", "--random-states", "2000")
     assert status == 0 and "not applicable" in out  # never counted as passed, but not a failure
+    assert "not certified" in out and "Extra robustness" not in out
     assert run_cli(capsys, "paper/case-2-1", "--no-montecarlo", "--random-states", "2000")[0] == 1
 
 

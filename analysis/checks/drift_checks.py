@@ -10,9 +10,11 @@ counterexample, not a statistical signal.
 Applicability: Props. 6/7 assume Procedure 1 without transport delay; Prop. 9 assumes
 Procedure 2 with every PP's nominal delay equal to its true inbound delay. Otherwise the check
 reports ``not applicable`` with the reason. When Procedure 2 runs with a nominal delay that
-differs from the true one, a further check evaluates Prop. 9's storage function on the true
-plant (:mod:`analysis.checks.plant`): not a proposition of the paper, but where its hypothesis
-for case 3-3 would have to be shown.
+differs from the true one, an *extra robustness check* (``plant9``, ``CheckResult.extra``)
+evaluates Prop. 9's storage function on the true plant (:mod:`analysis.checks.plant`). It is
+not a proposition of the paper: a positive drift there says that this storage function does not
+certify the mismatched loop (case 3-3's d_n = 12 on true delays 8-12 included), not that the loop
+is unstable. It sets ``swarmsim check``'s exit status only with ``--strict``.
 """
 
 from __future__ import annotations
@@ -56,7 +58,8 @@ PROPS = {
     "prop6": ("Prop. 6", "V = 0.5 x^T x"),
     "prop7": ("Prop. 7 (30)", "V = 0.5 x~^T x~"),
     "prop9": ("Prop. 9 (49)", "V = sum 0.5 xbar_i^T Omega_i xbar_i"),
-    "plant9": ("Prop. 9 V, true plant", "Prop. 9's V with the true delays"),
+    # Not a proposition: an extra robustness check (CheckResult.extra), see the module docstring.
+    "plant9": ("Prop. 9's V on true plant", "Prop. 9's V with the true delays"),
 }
 
 
@@ -330,6 +333,7 @@ def _result(
         "adversarial": "adversarial search results",
     }[kind]
     details = pd.DataFrame({"drift": drifts, "V": v})
+    extra = prob.key == "plant9"
     if worst <= tol:
         return CheckResult(
             name,
@@ -341,6 +345,7 @@ def _result(
             cert,
             None,
             details,
+            extra,
         )
     state = {lab: float(x) for lab, x in zip(prob.labels, states[k], strict=True)}
     state = {"drift": worst, "V": float(v[k]), **state}
@@ -354,6 +359,7 @@ def _result(
         cert,
         state,
         details,
+        extra,
     )
 
 

@@ -8,7 +8,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["HOLDS", "NOT_APPLICABLE", "VERDICTS", "VIOLATED", "CheckReport", "CheckResult"]
+__all__ = [
+    "HOLDS",
+    "NOT_APPLICABLE",
+    "STABILITY_PREFIXES",
+    "VERDICTS",
+    "VIOLATED",
+    "CheckReport",
+    "CheckResult",
+]
 
 HOLDS = "holds"
 VIOLATED = "violated"
@@ -55,6 +63,11 @@ class CheckResult:
         When violated, the state (or input) where the bound fails, with labels.
     details:
         Optional per-item table (per route, per PP, per state).
+    extra:
+        False for a check of one of the paper's propositions (its verdict sets the exit status);
+        True for an extra robustness check beyond the propositions (e.g. Prop. 9's storage
+        function on the true plant when the nominal delay differs from the true one), which
+        sets the exit status only in strict mode.
     """
 
     name: str
@@ -66,6 +79,12 @@ class CheckResult:
     certificate: dict[str, Any] = field(default_factory=dict)
     violating_state: dict[str, Any] | None = None
     details: pd.DataFrame | None = None
+    extra: bool = False
+
+    @property
+    def kind(self) -> str:
+        """``"proposition"`` or ``"extra"`` (a robustness check that is not a proposition)."""
+        return "extra" if self.extra else "proposition"
 
     def __post_init__(self) -> None:
         if self.verdict not in VERDICTS:
@@ -87,6 +106,7 @@ class CheckResult:
         return _plain(
             {
                 "name": self.name,
+                "kind": self.kind,
                 "proposition": self.proposition,
                 "verdict": self.verdict,
                 "margin": self.margin,
@@ -115,13 +135,23 @@ class CheckResult:
         )
 
 
+#: Drift checks whose holding certifies stability (Props. 6/7 without delay, 9 with compensators).
+STABILITY_PREFIXES = ("prop6.", "prop7.", "prop9.")
+
+
 @dataclass(frozen=True, eq=False)
 class CheckReport:
-    """All checks of one scenario."""
+    """All checks of one scenario.
+
+    The proposition checks decide the exit status: 0 when every one that applies holds, 1 when
+    any is violated. Extra robustness checks (``CheckResult.extra``) are reported beside them and
+    count towards the exit status only when ``strict`` is set.
+    """
 
     scenario: str
     results: tuple[CheckResult, ...]
     design: dict[str, Any] = field(default_factory=dict)
+    strict: bool = False
 
     def __getitem__(self, name: str) -> CheckResult:
         for r in self.results:
@@ -130,25 +160,60 @@ class CheckReport:
         raise KeyError(f"no check named {name!r}; checks are {[r.name for r in self.results]}")
 
     @property
+    def propositions(self) -> list[CheckResult]:
+        """The checks of the paper's propositions."""
+        return [r for r in self.results if not r.extra]
+
+    @property
+    def extras(self) -> list[CheckResult]:
+        """The extra robustness checks (not propositions of the paper)."""
+        return [r for r in self.results if r.extra]
+
+    @property
     def violated(self) -> list[CheckResult]:
-        return [r for r in self.results if r.violated]
+        """Violated proposition checks (and, in strict mode, violated extra checks)."""
+        return [r for r in self.results if r.violated and (self.strict or not r.extra)]
 
     @property
     def exit_status(self) -> int:
-        """0 when every check that applies holds, 1 when any is violated."""
+        """0 when every proposition check that applies holds, 1 when any is violated (strict
+        mode: or an extra robustness check is violated)."""
         return 1 if self.violated else 0
 
     @property
     def verdict(self) -> str:
-        if self.violated:
+        """Verdict of the proposition checks (not of the extra ones)."""
+        props = self.propositions
+        if any(r.violated for r in props):
             return VIOLATED
-        return HOLDS if any(r.holds for r in self.results) else NOT_APPLICABLE
+        return HOLDS if any(r.holds for r in props) else NOT_APPLICABLE
+
+    @property
+    def extra_verdict(self) -> str:
+        """Verdict of the extra robustness checks (``not applicable`` when there are none)."""
+        ex = self.extras
+        if any(r.violated for r in ex):
+            return VIOLATED
+        return HOLDS if any(r.holds for r in ex) else NOT_APPLICABLE
+
+    @property
+    def certified_by(self) -> list[str]:
+        """The stability propositions (6, 7, 9) whose drift checks apply and all hold; empty
+        when no proposition check is violated but none certifies stability either."""
+        if self.verdict == VIOLATED:
+            return []
+        out = {}
+        for r in self.propositions:
+            if r.name.startswith(STABILITY_PREFIXES) and r.holds:
+                out[r.proposition] = True
+        return list(out)
 
     def to_pandas(self) -> pd.DataFrame:
         return pd.DataFrame(
             [
                 {
                     "name": r.name,
+                    "kind": r.kind,
                     "proposition": r.proposition,
                     "verdict": r.verdict,
                     "margin": r.margin,
@@ -164,26 +229,61 @@ class CheckReport:
             {
                 "scenario": self.scenario,
                 "verdict": self.verdict,
+                "extra_verdict": self.extra_verdict,
+                "certified_by": self.certified_by,
+                "strict": self.strict,
                 "exit_status": self.exit_status,
                 "design": self.design,
                 "checks": [r.to_dict() for r in self.results],
             }
         )
 
-    def counts(self) -> dict[str, int]:
-        """How many checks hold, are violated, do not apply."""
-        return {v: sum(r.verdict == v for r in self.results) for v in VERDICTS}
+    def counts(self, extra: bool = False) -> dict[str, int]:
+        """How many proposition checks (``extra``: extra checks) hold, are violated, do not apply."""
+        rs = self.extras if extra else self.propositions
+        return {v: sum(r.verdict == v for r in rs) for v in VERDICTS}
+
+    def _headline(self) -> str:
+        c = self.counts()
+        head = (
+            f"scenario {self.scenario}: propositions: {self.verdict} ({c[HOLDS]} hold, "
+            f"{c[VIOLATED]} violated, {c[NOT_APPLICABLE]} not applicable: never counted as passed)"
+        )
+        if self.verdict == VIOLATED:
+            tail = "the design does not meet a proposition: exit status 1"
+        elif self.certified_by:
+            tail = f"stability certified by {', '.join(self.certified_by)}: exit status 0"
+        else:
+            tail = (
+                "no applicable proposition is violated, but no stability proposition (6, 7, 9) "
+                "applies: the design is not certified (exit status 0)"
+            )
+        return f"{head}\n{tail}"
 
     def text(self) -> str:
-        c = self.counts()
         lines = [
-            f"scenario {self.scenario}: {self.verdict} ({c[HOLDS]} hold, {c[VIOLATED]} violated, "
-            f"{c[NOT_APPLICABLE]} not applicable: never counted as passed)"
+            self._headline(),
+            "",
+            "Proposition checks (the paper's Props. 4-9; they set the exit status):",
         ]
-        lines += [r.line() for r in self.results]
-        for r in self.violated:
-            if r.violating_state:
-                lines.append(f"violating state for {r.name}: {_short(r.violating_state)}")
+        lines += [r.line() for r in self.propositions]
+        if self.extras:
+            c = self.counts(extra=True)
+            rule = (
+                "strict mode: they set the exit status too"
+                if self.strict
+                else "they do not change the exit status unless --strict is given"
+            )
+            lines += [
+                "",
+                f"Extra robustness checks (not propositions of the paper; {rule}): "
+                f"{self.extra_verdict} ({c[HOLDS]} hold, {c[VIOLATED]} violated)",
+            ]
+            lines += [r.line() for r in self.extras]
+        for r in self.results:
+            if r.violated and r.violating_state:
+                tag = " [extra]" if r.extra else ""
+                lines.append(f"violating state for {r.name}{tag}: {_short(r.violating_state)}")
         return "\n".join(lines)
 
 

@@ -22,10 +22,12 @@ def run_checks(
     montecarlo: bool = True,
     mc_replicates: int = MC_REPLICATES,
     simulator: Simulator | None = None,
+    strict: bool = False,
 ) -> CheckReport:
     """Run every check on ``scenario``'s design: OSP (46), the network condition (47), the local
     certificates (Procedure 1 KYP, Prop. 8), the drift of Props. 6/7/9 at visited, random and
-    adversarial states, and the exact drift against the vehicle level's Monte Carlo estimate."""
+    adversarial states, and the exact drift against the vehicle level's Monte Carlo estimate;
+    plus the extra robustness checks, which set the report's exit status only when ``strict``."""
     dsg = run_design(scenario.factory, scenario.control, scenario.transport.delays)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(46,)))
     results = [osp_check(dsg, rng=rng), network_check(dsg), local_check(dsg), prop8_check(dsg)]
@@ -36,4 +38,4 @@ def run_checks(
                 scenario, dsg, simulator=simulator, replicates=mc_replicates, seed=seed
             )
         )
-    return CheckReport(scenario.name, tuple(results), dsg.to_dict())
+    return CheckReport(scenario.name, tuple(results), dsg.to_dict(), strict=strict)

@@ -1,7 +1,10 @@
 """``swarmsim check``: the proposition checks of a scenario's design (analysis.checks).
 
-Exit status: 0 when every check that applies holds, 1 when any is violated, 2 for a usage or
-scenario error. Checks that do not apply are listed with the reason and never count as passed.
+Exit status: 0 when every proposition check that applies holds, 1 when any is violated, 2 for a
+usage or scenario error. Checks that do not apply are listed with the reason and never count as
+passed. Extra robustness checks (not propositions of the paper, e.g. Prop. 9's storage function
+on the true plant when the nominal delay differs from the true one) are listed in their own
+section and set the exit status only with ``--strict``.
 """
 
 from __future__ import annotations
@@ -23,11 +26,19 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Check OSP (46), the network condition (47), the local certificates (Procedure 1, "
             "Prop. 8), the drift of Props. 6/7/9 at visited, random and adversarial states, and "
             "the exact drift against a Monte Carlo estimate of the vehicle level. Exit status 0 "
-            "when every applicable check holds, 1 when any is violated, 2 on a usage or scenario error."
+            "when every applicable proposition check holds, 1 when any is violated, 2 on a usage "
+            "or scenario error. Checks that do not apply are listed as not applicable, never as "
+            "passed. Extra robustness checks (not propositions of the paper) are listed "
+            "separately and change the exit status only with --strict."
         ),
     )
     add_scenario_argument(p)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 also when an extra robustness check (not a proposition) is violated",
+    )
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the random and simulated states (default 0)"
     )
@@ -67,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
         random_states=args.random_states,
         montecarlo=not args.no_montecarlo,
         mc_replicates=args.mc_replicates,
+        strict=args.strict,
     )
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
