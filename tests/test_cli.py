@@ -173,3 +173,37 @@ def test_rerun_of_an_existing_directory_replaces_it_whole(tmp_path):
     main(["run", "paper/case-1", "-R", "3", "--steps", "10", "-q", "--out", str(out)])
     assert not (out / "stale.txt").exists()
     assert json.loads((out / "summary.json").read_text())["replicates"] == 3
+
+
+def test_run_refuses_to_replace_a_directory_of_other_files(tmp_path, monkeypatch, capsys):
+    """--out is replaced whole, so a folder that is not swarmsim results is left alone."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("precious")
+    args = ["run", "paper/case-1", "-R", "2", "--steps", "5", "-q"]
+    assert main([*args, "--out", str(mine)]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert _listing(mine) == {"notes.txt": b"precious"}
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main([*args, "--out", str(empty)]) == 0  # an empty folder is fine
+    monkeypatch.chdir(mine)
+    for out in (".", ".."):  # the working directory and above it: never
+        assert main([*args, "--out", out]) == 2
+    assert sorted(_listing(mine)) == ["notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "mine"]
+
+
+def test_negative_seed_is_a_usage_error(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["run", "paper/case-1", "--seed", "-1", "--out", str(out)]) == 2
+    assert "--seed" in capsys.readouterr().err and not out.exists()
+
+
+def test_plot_of_a_broken_trajectories_file_is_an_error(tmp_path, capsys):
+    (tmp_path / "trajectories.parquet").write_bytes(b"junk")
+    assert main(["plot", str(tmp_path)]) == 2
+    assert "trajectories.parquet" in capsys.readouterr().err
+    pd.DataFrame({"a": [1]}).to_parquet(tmp_path / "trajectories.parquet")
+    assert main(["plot", str(tmp_path)]) == 2
+    assert not (tmp_path / "levels.png").exists()

@@ -17,7 +17,18 @@ from swarmsim.errors import SwarmsimError
 from swarmsim.scenario import load_scenario, resolve_scenario
 from swarmsim.scenario.model import Scenario
 
-__all__ = ["add_scenario_argument", "load", "progress_bar", "staged_directory"]
+__all__ = [
+    "RESULT_MARKERS",
+    "add_scenario_argument",
+    "check_output_directory",
+    "load",
+    "progress_bar",
+    "staged_directory",
+]
+
+#: A directory holding one of these files is earlier swarmsim results, which a new run may
+#: replace whole (``run``: summary.json, ``compare``: compare.json, ``paper``: report.md).
+RESULT_MARKERS = ("summary.json", "compare.json", "report.md")
 
 
 def add_scenario_argument(parser: argparse.ArgumentParser) -> None:
@@ -52,6 +63,35 @@ def progress_bar(total: int, desc: str, quiet: bool) -> Iterator:
         yield bar.update
 
 
+def check_output_directory(target: str | os.PathLike) -> Path:
+    """``target`` as an output directory that a run may create or replace, or a
+    :class:`SwarmsimError` saying why not.
+
+    The whole directory is replaced on success, so it must be absent, empty, or earlier
+    swarmsim results (it holds one of :data:`RESULT_MARKERS`): ``--out ~/data`` must never
+    delete a user's files. It must not be the current directory or one above it.
+    """
+    target = Path(target)
+    where = target.expanduser().resolve()
+    here = Path.cwd().resolve()
+    if where == here or where in here.parents:
+        raise SwarmsimError(
+            f"--out {target}: is the current directory or above it; name a new results directory"
+        )
+    if not where.exists():
+        return target
+    if not where.is_dir():
+        raise SwarmsimError(f"--out {target}: exists and is not a directory")
+    entries = [p.name for p in where.iterdir()]
+    if entries and not any(m in entries for m in RESULT_MARKERS):
+        raise SwarmsimError(
+            f"--out {target}: exists and holds files that are not swarmsim results (no "
+            f"{' / '.join(RESULT_MARKERS)}); it would be replaced whole, so name a new or "
+            "empty directory"
+        )
+    return target
+
+
 @contextlib.contextmanager
 def staged_directory(target: str | os.PathLike) -> Iterator[Path]:
     """A fresh staging directory beside ``target`` that replaces ``target`` on success.
@@ -59,11 +99,10 @@ def staged_directory(target: str | os.PathLike) -> Iterator[Path]:
     Each file of a run is written into the staging directory; only when the whole run has
     succeeded is the directory swapped in. A failed or interrupted run leaves ``target``
     as it was (earlier results stay intact) and removes the staging directory.
+    ``target`` must pass :func:`check_output_directory` (checked here as well).
     """
-    target = Path(target)
+    target = check_output_directory(target).expanduser().resolve()
     target.parent.mkdir(parents=True, exist_ok=True)
-    if target.exists() and not target.is_dir():
-        raise SwarmsimError(f"--out {target}: exists and is not a directory")
     stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent))
     try:
         yield stage

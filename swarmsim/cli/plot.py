@@ -12,7 +12,10 @@ import pandas as pd
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import atomic_path
 
-__all__ = ["levels_from_frame", "register", "run"]
+__all__ = ["COLUMNS", "levels_from_frame", "register", "run"]
+
+#: The columns of ``trajectories.parquet`` that the figure needs.
+COLUMNS = ("replicate", "step", "pp", "buffer", "level")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,7 +52,14 @@ def run(args: argparse.Namespace) -> int:
         raise SwarmsimError(
             f"{path}: not found; DIR must be a results directory written by `swarmsim run`"
         )
-    levels = levels_from_frame(pd.read_parquet(path))
+    try:
+        frame = pd.read_parquet(path, columns=list(COLUMNS))
+        levels = levels_from_frame(frame)
+    except (OSError, ValueError, KeyError, IndexError) as exc:  # pyarrow's errors are ValueErrors
+        raise SwarmsimError(
+            f"{path}: not a trajectories file written by `swarmsim run` (columns "
+            f"{', '.join(COLUMNS)}): {exc}"
+        ) from exc
     if not 0 <= args.replicate < levels.shape[0]:
         raise SwarmsimError(
             f"--replicate = {args.replicate}: {path} has replicates 0..{levels.shape[0] - 1}"

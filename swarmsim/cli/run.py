@@ -8,7 +8,13 @@ import shutil
 import time
 from pathlib import Path
 
-from swarmsim.cli.common import add_scenario_argument, load, progress_bar, staged_directory
+from swarmsim.cli.common import (
+    add_scenario_argument,
+    check_output_directory,
+    load,
+    progress_bar,
+    staged_directory,
+)
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
 
@@ -80,6 +86,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _check(args: argparse.Namespace) -> None:
     if args.replicates < 1:
         raise SwarmsimError(f"--replicates = {args.replicates}: must be >= 1")
+    if args.seed is not None and args.seed < 0:
+        raise SwarmsimError(f"--seed = {args.seed}: must be an integer >= 0")
     if args.steps is not None and args.steps < 1:
         raise SwarmsimError(f"--steps = {args.steps}: must be >= 1")
     if args.model == "aggregate" and (args.mode or args.fleet is not None):
@@ -127,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
     steps = scenario.steps if args.steps is None else args.steps
     seed = scenario.seed if args.seed is None else args.seed
     out = args.out or Path("results") / scenario.name
+    check_output_directory(out)  # before the simulation, not after it
     t0 = time.perf_counter()
     with progress_bar(
         args.replicates * steps, f"{scenario.name} ({args.model})", args.quiet

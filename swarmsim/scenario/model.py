@@ -108,8 +108,11 @@ class Scenario:
         self, seed: int | None, steps: int | None, replicates: int
     ) -> tuple[int, int]:
         """The ``(seed, steps)`` of a run of ``replicates`` replicates: the scenario's own
-        where None is given; ValueError when steps or replicates are below 1."""
+        where None is given; ValueError when the seed is negative (``SeedSequence`` takes
+        only non-negative integers) or steps or replicates are below 1."""
         seed = self.seed if seed is None else int(seed)
+        if seed < 0:
+            raise ValueError(f"seed = {seed!r} must be an integer >= 0")
         steps = self.steps if steps is None else int(steps)
         if steps < 1:
             raise ValueError(f"steps = {steps!r} must be >= 1")
