@@ -372,3 +372,16 @@ def test_replicate_streams_follow_the_spawn_tree():
         replicate_streams(1, 1, names, first=1)[0]["actuator"].random(8),
         replicate_streams(1, 1, names, first=0)[0]["actuator"].random(8),
     )
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_progress_moves_during_a_run_and_adds_up(backend):
+    """The progress bar of `swarmsim run` is fed replicate-steps as they are done: several
+    updates in a run that fits one block of draws, adding up to R * T."""
+    sc = scenario("procedure2", 3, steps=120)
+    calls: list[int] = []
+    res = simulate_aggregate(sc, replicates=5, backend=backend, progress=calls.append)
+    assert sum(calls) == 5 * 120
+    assert len(calls) >= 10
+    quiet = simulate_aggregate(sc, replicates=5, backend=backend)
+    np.testing.assert_array_equal(res.levels, quiet.levels)  # slicing changes no number

@@ -80,7 +80,8 @@ def _normalize(theta: float, kind: int, theta_max: float) -> float:
 @njit(cache=True, parallel=True)
 def run_block(
     t0,
-    nb,
+    b0,
+    b1,
     xi,
     xo,
     ring,
@@ -113,10 +114,11 @@ def run_block(
     uc_out,
     ua_out,
 ):
-    """Advance every replicate from step ``t0`` by ``nb`` steps, recording ``x(t0+1 .. t0+nb)``.
+    """Advance every replicate through steps ``t0 + b0 .. t0 + b1 - 1`` of a block of draws
+    that starts at step ``t0``, recording ``x(t0+b0+1 .. t0+b1)``.
 
     Shapes: ``xi, xo`` (R, N); ``ring`` (R, L, N); ``transit`` (R,); ``hist_i, hist_o``
-    (R, H, N); ``uni`` (R, nb, M) float32; ``dly`` (R, nb, M) int64 (trip delays) or empty;
+    (R, H, N); ``uni`` (R, nb, M) float32 (row ``b`` holds the draws of step ``t0 + b``); ``dly`` (R, nb, M) int64 (trip delays) or empty;
     ``coef`` (H+1, N, 2, 2); ``levels`` (R, T+1, 2N); ``transit_out`` (R, T+1);
     ``dist_row`` (T+1,) index into ``dist_i/dist_o`` (K, N) or -1; ``detail_row`` (R,) row of
     ``uc_out/ua_out`` (K, T, M) or -1.
@@ -132,7 +134,7 @@ def run_block(
         ua = np.empty(m)
         out_o = np.empty(n)
         arr0 = np.empty(n)
-        for b in range(nb):
+        for b in range(b0, b1):
             t = t0 + b
             # 1. imbalance signals
             if compensated:

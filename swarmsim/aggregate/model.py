@@ -37,6 +37,8 @@ __all__ = ["AggregateResult", "simulate_aggregate"]
 DRAW_BLOCK_BYTES = 128 * 2**20
 #: Below this many replicates per thread, a second thread costs more than it saves.
 MIN_REPLICATES_PER_THREAD = 512
+#: A run with a progress callback reports about this many times (compiled backend).
+PROGRESS_UPDATES = 50
 STREAMS = ("actuator", "delay")
 
 
@@ -260,7 +262,7 @@ def _run_chunk(
                 uni[j, :nb] = st["actuator"].random((nb, m), dtype=np.float32)
                 if dly is not None:
                     dly[j, :nb] = st["delay"].integers(kern.low, kern.high + 1, size=(nb, m))
-            uni_t = np.ascontiguousarray(uni[:, :nb].transpose(1, 2, 0))  # (nb, m, r)  # (nb, m, r)
+            uni_t = np.ascontiguousarray(uni[:, :nb].transpose(1, 2, 0))  # (nb, m, r)
             if dly is not None:
                 dly_t = np.ascontiguousarray(dly[:, :nb].transpose(1, 2, 0))
         # 1. imbalance signals read by the route controllers
@@ -534,13 +536,18 @@ def _simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
             st["actuator"].random(dtype=np.float32, out=uni[j, :nb])
             if kern.trip_delays:
                 dly[j, :nb] = st["delay"].integers(kern.low, kern.high + 1, size=(nb, m))
-        kmod.run_block(
-            t, nb, xi, xo, ring, transit, hist_i, hist_o, uni, dly,
-            kern.src, kern.dst, kern.delays, kern.trip_delays, f.h, kern.gain[:, 0], kern.delta[:, 0],
-            kern.dead_zone, norm_kind, theta_max, kern.flow_in[:, 0], kern.flow_out[:, 0],
-            dist_row, dist_i, dist_o, kern.compensated, coef, dn, levels, transit_out,
-            detail_row, u_c, u_a,
-        )  # fmt: skip
-        if progress is not None:
-            progress(nb * r)
+        # With a progress bar, the block of draws is stepped through in slices so that the
+        # bar moves during a run that fits one block (the common case).
+        step = nb if progress is None else max(1, -(-steps // PROGRESS_UPDATES))
+        for b0 in range(0, nb, step):
+            b1 = min(nb, b0 + step)
+            kmod.run_block(
+                t, b0, b1, xi, xo, ring, transit, hist_i, hist_o, uni, dly,
+                kern.src, kern.dst, kern.delays, kern.trip_delays, f.h, kern.gain[:, 0],
+                kern.delta[:, 0], kern.dead_zone, norm_kind, theta_max, kern.flow_in[:, 0],
+                kern.flow_out[:, 0], dist_row, dist_i, dist_o, kern.compensated, coef, dn,
+                levels, transit_out, detail_row, u_c, u_a,
+            )  # fmt: skip
+            if progress is not None:
+                progress((b1 - b0) * r)
     return levels, transit_out
