@@ -194,3 +194,40 @@ def test_trace_a_vehicle_is_called_from_two_routes_away():
         (0, 2, 3, 2, -1, "loaded", 4.125, 6.125),
     ]
     assert res.levels[0, 7, 3] == pytest.approx(res.levels[0, 6, 3] * 0.9 + 1.0)  # O^2 got it
+
+
+def parked_per_pp(res, time: float) -> np.ndarray:
+    """``(R, N)`` vehicles idle at each PP at floor time ``time`` (detailed replicates)."""
+    pos = res.positions()
+    now = pos[(pos["time"] == time) & (pos["state"] == "idle")]
+    xy = res.scenario.factory.positions
+    gap = np.hypot(now["x"].to_numpy()[:, None] - xy[:, 0], now["y"].to_numpy()[:, None] - xy[:, 1])
+    out = np.zeros((res.replicates, res.scenario.factory.n_pp), dtype=int)
+    np.add.at(out, (now["replicate"].to_numpy(), gap.argmin(axis=1)), 1)
+    return out
+
+
+def test_an_ample_fleet_loses_no_dispatch_for_want_of_a_vehicle(case):
+    # 60 vehicles for at most 6 dispatches per step on routes of 5 steps: a fleet policy
+    # that keeps D_k (1 + L_k) vehicles at or on their way to each PP, and spreads the idle
+    # ones, serves every dispatch. (A policy that only kept D_k there, and called one
+    # vehicle per loss, lost about a third of them with most of the fleet idle.)
+    res = simulate_vehicles(physical(case, fleet=60), replicates=10, seed=1, detail=range(10))
+    s = res.summary()
+    assert s["dispatch_fired"] > 500
+    assert s["lost_no_vehicle"] <= 0.01 * s["dispatch_fired"]
+    # After the transient the guidance rests in the dead zone: every PP holds its reserve,
+    # min(1 + L_k, fleet // N) = min(6, 10) vehicles.
+    assert not res.routes().query("step == 299")["u_c"].any()
+    assert (parked_per_pp(res, 300.0) >= 6).all()
+
+
+def test_a_small_fleet_is_short_during_the_transient(case):
+    # 30 vehicles: the dispatches still lost for want of a vehicle fall in the transient,
+    # when most of the fleet is on the road; after step 30 nearly every dispatch is served.
+    res = simulate_vehicles(physical(case, fleet=30), replicates=10, seed=1)
+    trips = res.trips()
+    fired = trips[trips["kind"].isin(["loaded", "lost"])]  # the served and the lost draws
+    late = fired[fired["depart"] >= 30]
+    assert (fired["reason"] == "no_vehicle").sum() > 5 * (late["reason"] == "no_vehicle").sum()
+    assert (late["reason"] == "no_vehicle").mean() <= 0.1
