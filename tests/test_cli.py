@@ -207,3 +207,23 @@ def test_plot_of_a_broken_trajectories_file_is_an_error(tmp_path, capsys):
     pd.DataFrame({"a": [1]}).to_parquet(tmp_path / "trajectories.parquet")
     assert main(["plot", str(tmp_path)]) == 2
     assert not (tmp_path / "levels.png").exists()
+
+
+def test_design_says_when_the_plant_is_not_the_designed_model(capsys):
+    assert main(["design", "paper/case-2-2"]) == 0  # Procedure 1 on a plant with delay 5
+    text = capsys.readouterr().out
+    assert "note:" in text and "designed for delay 0, plant 5" in text
+    assert main(["design", "paper/case-2-3"]) == 0  # d_n = d = 5: the certified model
+    assert "note:" not in capsys.readouterr().out
+
+
+def test_design_into_a_closed_pipe_is_no_traceback(monkeypatch):
+    """`swarmsim design X | head`: the reader has gone; exit quietly, not with a traceback."""
+    import io
+
+    class ClosedPipe(io.StringIO):
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr("sys.stdout", ClosedPipe())
+    assert main(["design", "paper/case-1"]) == 0

@@ -232,3 +232,17 @@ def test_star_and_cycle_closed_forms(n, d, h):
     assert design(fc, spec).delta_min == pytest.approx(2 * g, abs=1e-12)
     fs = Factory.from_graph(star(n), h=h, input_levels=0.0, output_levels=0.0)
     assert design(fs, spec).delta_min == pytest.approx(max(2, n - 1) * g, abs=1e-12)
+
+
+def test_delay_mismatches_name_the_pps_whose_plant_delay_is_not_designed_for(paper_cycle, star4):
+    """The verdict judges the design's model; delay_mismatches says where the plant differs."""
+    p2 = ControlSpec(law="procedure2", nominal_delay=5)
+    assert design(paper_cycle, p2, np.full(6, 5)).delay_mismatches() == []
+    off = design(paper_cycle, p2, np.array([5, 5, 7, 5, 5, 5])).delay_mismatches()
+    assert off == ["PP 4: designed for delay 5, plant 7"]  # route 3 -> 4 carries delay 7
+    p1 = design(paper_cycle, ControlSpec(law="procedure1"), np.full(6, 5))
+    assert len(p1.delay_mismatches()) == 6 and p1.to_dict()["delay_mismatch"][0].startswith("PP 1")
+    assert design(paper_cycle, ControlSpec(law="procedure1")).delay_mismatches() == []
+    # star4: PP 1 has no inbound route and so never mismatches; PP 4 receives delays 1 and 2
+    mixed = design(star4, ControlSpec(law="procedure1"), np.array([0, 0, 1, 2]))
+    assert mixed.delay_mismatches() == ["PP 4: designed for delay 0, plant [1, 2]"]

@@ -21,6 +21,7 @@ __all__ = [
     "RESULT_MARKERS",
     "add_scenario_argument",
     "check_output_directory",
+    "design_notes",
     "load",
     "progress_bar",
     "staged_directory",
@@ -42,6 +43,25 @@ def add_scenario_argument(parser: argparse.ArgumentParser) -> None:
 def load(name_or_path: str) -> Scenario:
     """Load a scenario file or a built-in scenario by name."""
     return load_scenario(resolve_scenario(name_or_path))
+
+
+def design_notes(scenario: Scenario, block: dict) -> list[str]:
+    """What a person must know beside the design's verdict: where the simulated plant is
+    not the model the design certifies (other delays, or delays drawn per trip)."""
+    notes = []
+    t = scenario.transport
+    if t.kind == "trip":
+        notes.append(
+            f"delays are drawn per trip in [{t.low}, {t.high}] steps; the design assumes fixed "
+            "delays, so the verdict is for its model; `swarmsim check` judges this plant"
+        )
+    elif block.get("delay_mismatch"):
+        mm = block["delay_mismatch"]
+        notes.append(
+            f"the plant's delays differ from those the design assumes at {len(mm)} PP(s), e.g. "
+            f"{mm[0]}; the verdict is for the design's model; `swarmsim check` judges this plant"
+        )
+    return notes
 
 
 @contextlib.contextmanager

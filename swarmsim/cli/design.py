@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 
-from swarmsim.cli.common import add_scenario_argument, load
+from swarmsim.cli.common import add_scenario_argument, design_notes, load
 from swarmsim.theory import design
 
 __all__ = ["format_design", "register", "run"]
@@ -22,15 +23,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def format_design(block: dict, certificates: list[dict], name: str) -> str:
-    """The design block as text for a person."""
+def format_design(
+    block: dict, certificates: list[dict], name: str, notes: Sequence[str] = ()
+) -> str:
+    """The design block as text for a person, with ``notes`` (see :func:`design_notes`)."""
     lines = [
         f"scenario {name}: law {block['law']}, normalizer {block['normalizer']}, verdict: {block['verdict']}",
         f"  smallest admissible uniform delta (47): {block['delta_min']:.4f}"
         f"   (cyclic formula 2*gamma_m: {block['cyclic_formula']:.4f})",
         f"  margin lambda_min(diag(delta) - B^T Gamma B): {block['margin']:+.6f}",
-        "  PP   gamma_m   d_n   local certificate",
     ]
+    lines += [f"  note: {n}" for n in notes]
+    lines.append("  PP   gamma_m   d_n   local certificate")
     for i, (g, dn, cert) in enumerate(
         zip(block["gamma_m"], block["nominal_delay"], certificates, strict=True)
     ):
@@ -56,5 +60,5 @@ def run(args: argparse.Namespace) -> int:
             )
         )
     else:
-        print(format_design(block, certs, scenario.name))
+        print(format_design(block, certs, scenario.name, design_notes(scenario, block)))
     return 0

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -34,6 +36,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SwarmsimError as exc:
         print(f"swarmsim: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader went away (`swarmsim design X | head`): not an error of swarmsim's
+        # (Python would report the failed flush of stdout at exit: point it at devnull)
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("swarmsim: interrupted; no partial output was written", file=sys.stderr)
         return 130

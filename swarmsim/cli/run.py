@@ -11,6 +11,7 @@ from pathlib import Path
 from swarmsim.cli.common import (
     add_scenario_argument,
     check_output_directory,
+    design_notes,
     load,
     progress_bar,
     staged_directory,
@@ -168,16 +169,17 @@ def run(args: argparse.Namespace) -> int:
 
         record_directory(out, args.rerun, replicate=args.replicate, spawn=args.spawn)
     if not args.quiet:
-        print(_report(summary, out))
+        print(_report(summary, out, design_notes(scenario, summary["design"])))
     return 0
 
 
-def _report(summary: dict, out: Path) -> str:
+def _report(summary: dict, out: Path, notes: list[str]) -> str:
     d = summary["design"]
     gm = d["gamma_m"]
     lines = [
         f"{summary['scenario']}: {summary['model']} model, {summary['replicates']} replicate(s) x {summary['steps']} steps, seed {summary['seed']}, {summary['wall_s']:.2f} s",
         f"  design {d['law']}: gamma_m {min(gm):.4f}..{max(gm):.4f}, delta {min(d['delta']):.4f}, delta_min {d['delta_min']:.4f}, margin {d['margin']:+.4f} ({d['verdict']})",
+        *(f"  note: {n}" for n in notes),
         f"  results in {out}/ (trajectories.parquet, summary.json)",
     ]
     return "\n".join(lines)

@@ -84,10 +84,31 @@ class Design:
 
     @property
     def verdict(self) -> str:
-        """``stable`` when (47) holds with OSP routes; ``passive only`` for consensus; else ``violated``."""
+        """``stable`` when (47) holds with OSP routes; ``passive only`` for consensus; else ``violated``.
+
+        This judges the design's own model: the plant with the delays the design assumes
+        (:meth:`delay_mismatches` lists the PPs where the plant's delays differ from them).
+        """
         if not self.osp:
             return "passive only"
         return "stable" if self.network.holds else "violated"
+
+    def delay_mismatches(self) -> list[str]:
+        """PPs whose inbound routes have plant delays (``route_delays``) other than the one
+        the design assumes for them: its nominal delay ``d_n`` (0 without a compensator, so
+        every delayed PP under ``consensus`` or ``procedure1``). A PP with no inbound route
+        matches. Where this is not empty, the local indices and (47) describe another
+        plant than the one simulated, and the verdict does not certify it."""
+        f = self.factory
+        delays = np.asarray(f.route_delays if self.route_delays is None else self.route_delays)
+        out = []
+        for i in range(f.n_pp):
+            true = sorted(set(delays[f.route_dest == i].tolist()))
+            d_n = int(self.nominal_delay[i])
+            if true and true != [d_n]:
+                shown = true[0] if len(true) == 1 else true
+                out.append(f"PP {f.pp_label(i)}: designed for delay {d_n}, plant {shown}")
+        return out
 
     def certificates(self) -> list[dict]:
         """Per-PP local certificates (Procedure 1 KYP or Proposition 8)."""
@@ -115,6 +136,7 @@ class Design:
             "cyclic_formula": self.network.cyclic_formula,
             "margin": self.margin,
             "verdict": self.verdict,
+            "delay_mismatch": self.delay_mismatches(),
             "routes": f.route_labels(),
             # The delays passed to design() (the plant's), not the graph's nominal ones.
             "delays": np.asarray(
