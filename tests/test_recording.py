@@ -518,3 +518,61 @@ def test_grid_fast_path_equals_general_resampling(tmp_path, cyc4, trips):
     from_trips = vehicle_positions(tmp_path / "trips.rrd")
     np.testing.assert_array_equal(out[0][0], from_trips[0])
     np.testing.assert_array_equal(out[0][1], from_trips[1])
+
+
+def test_batched_series_equal_per_entity_send_columns(tmp_path):
+    """``send_scalar_series`` (one record batch for many entities) writes what one
+    ``SeriesLines`` log and one ``send_columns`` per entity would: names, steps, sim_time
+    and values, entity by entity."""
+    from swarmsim.recording.columns import send_scalar_series
+
+    entities = ["/buffers/pp1/input", "/buffers/pp1/output", "/stability/V"]
+    names = ["PP a input", "PP a output", "V"]
+    values = np.array([[1.5, -2.0, 7.0], [2.5, 0.0, 8.0], [3.5, 4.25, 9.0]])
+    step = np.arange(3)
+
+    def record(path, batched):
+        rec = rr.RecordingStream("swarmsim-test", recording_id=uuid.uuid4())
+        rec.set_log_time_enabled(False)
+        rec.save(path)
+        if batched:
+            send_scalar_series(rec, entities, names, values, step, 0.5)
+        else:
+            times = [
+                rr.TimeColumn("step", sequence=step),
+                rr.TimeColumn("sim_time", duration=step * 0.5),
+            ]
+            for k, entity in enumerate(entities):
+                rec.log(entity, rr.SeriesLines(names=names[k]), static=True, strict=True)
+                rec.send_columns(
+                    entity, indexes=times, columns=rr.Scalars.columns(scalars=values[:, k])
+                )
+        rec.disconnect()
+
+    def content(path):
+        out = {}
+        for entity in entities:
+            t = rows(path, entity, "Scalars:scalars")
+            (static,) = RrdReader(path).stream().filter(content=entity, is_static=True).to_chunks()
+            label = pa.Table.from_batches([static.to_record_batch()])
+            out[entity] = (
+                t.column("step").to_pylist(),
+                sim_seconds(t).tolist(),
+                t.column("Scalars:scalars").to_pylist(),
+                label.column("SeriesLines:names").to_pylist(),
+            )
+        return out
+
+    record(tmp_path / "cols.rrd", batched=False)
+    record(tmp_path / "batch.rrd", batched=True)
+    got = content(tmp_path / "batch.rrd")
+    assert got == content(tmp_path / "cols.rrd")
+    # by hand, so that two equally wrong recordings cannot pass
+    assert got["/buffers/pp1/output"] == (
+        [0, 1, 2],
+        [0.0, 0.5, 1.0],
+        [[-2.0], [0.0], [4.25]],
+        [["PP a output"]],
+    )
+    with pytest.raises(ValueError, match="send_scalar_series"):
+        send_scalar_series(rr.RecordingStream("x"), entities[:2], names, values, step, 1.0)

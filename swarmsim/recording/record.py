@@ -24,6 +24,7 @@ from swarmsim.io import atomic_path
 from swarmsim.recording import paths
 from swarmsim.recording import series as _series
 from swarmsim.recording.blueprint import default_blueprint
+from swarmsim.recording.columns import send_scalar_series
 from swarmsim.recording.events import event_rows, lost_dispatch_events
 from swarmsim.recording.floor import FloorLayout, stock_bars
 from swarmsim.recording.inputs import (
@@ -288,25 +289,19 @@ def _log_static(rec: rr.RecordingStream, plan: _Plan) -> None:
 
 def _log_series(rec: rr.RecordingStream, plan: _Plan) -> None:
     f, steps = plan.factory, plan.steps
-    times = plan.step_times(np.arange(steps + 1))
-    for i, pp in enumerate(f.pp_ids):
-        for j, buffer in enumerate(("input", "output")):
-            path = paths.buffer_path(i + 1, buffer)
-            rec.log(path, rr.SeriesLines(names=f"PP {pp} {buffer}"), static=True, strict=True)
-            rec.send_columns(
-                path,
-                indexes=times,
-                columns=rr.Scalars.columns(scalars=plan.levels[:, 2 * i + j]),
-                strict=True,
-            )
-    for path, label, values in (
-        (paths.STABILITY_SPREAD, "spread (std of the 2N levels)", plan.stability[0]),
-        (paths.STABILITY_V, "storage function V", plan.stability[1]),
-    ):
-        rec.log(path, rr.SeriesLines(names=label), static=True, strict=True)
-        rec.send_columns(
-            path, indexes=times, columns=rr.Scalars.columns(scalars=values), strict=True
-        )
+    # The 2N buffers and the two stability measures share the steps 0..T: one batch for all.
+    entities = [paths.buffer_path(i + 1, b) for i in range(f.n_pp) for b in ("input", "output")]
+    names = [f"PP {pp} {b}" for pp in f.pp_ids for b in ("input", "output")]
+    entities += [paths.STABILITY_SPREAD, paths.STABILITY_V]
+    names += ["spread (std of the 2N levels)", "storage function V"]
+    send_scalar_series(
+        rec,
+        entities,
+        names,
+        np.column_stack([plan.levels, *plan.stability]),
+        np.arange(steps + 1),
+        plan.dt,
+    )
     if plan.u_c is not None:
         route_times = plan.step_times(np.arange(steps))
         realized = trailing_mean(np.nan_to_num(plan.u_a), REALIZED_WINDOW)
