@@ -5,11 +5,20 @@ is one of three kinds of statement about ensemble means with 95% confidence inte
 
 * ``less`` / ``greater``: case A's metric is below / above case B's (scaled by ``factor``; e.g.
   "much better" = below half of B). Supported when the intervals are separated in that
-  direction, contradicted when separated the other way, else unresolved.
+  direction, contradicted when A's is separated from B's own the other way, weaker than
+  claimed when A's is separated from B x factor the other way but not from B, else unresolved.
 * ``comparable``: the ratio A / B lies in [2/3, 3/2]; the interval of the ratio (from the two
   intervals' ends) decides: inside = supported, disjoint = contradicted, else unresolved.
 * ``about``: the metric of one case lies within ``[low, high]`` (e.g. settles after "about 50"
   steps); the interval decides in the same way.
+
+Multiple testing: the judgments are made with intervals at the Bonferroni level
+``1 - FAMILY_ALPHA / K`` for the ``K`` judgments, not at 95%. At the boundary of a claim (e.g.
+mean A = factor x mean B) a judgment comes out ``supported`` by sampling error alone with
+probability at most ``FAMILY_ALPHA / (2K)`` (the intervals must be separated, which needs the
+difference beyond ``z (se_a + se_b) >= z sqrt(se_a^2 + se_b^2)``), and likewise
+``contradicted``; so the chance that any of the K verdicts is wrong by sampling error alone is at
+most ``FAMILY_ALPHA``. The report states the level used.
 
 Comparison claims are judged with two metrics over steps 250-300: ``fluctuation`` (how much
 each buffer moves) and ``spread_window`` (how far apart the buffers sit). Where the two give
@@ -25,17 +34,32 @@ import pandas as pd
 
 from analysis.stats import Estimate, ci_separated
 
-__all__ = ["CLAIMS", "COMPARISON_METRICS", "SETTLE_TOLERANCES", "Claim", "evaluate_claims"]
+__all__ = [
+    "CLAIMS",
+    "COMPARABLE",
+    "COMPARISON_METRICS",
+    "FAMILY_ALPHA",
+    "SETTLE_TOLERANCES",
+    "Claim",
+    "evaluate_claims",
+    "judgment_level",
+]
 
 SUPPORTED = "supported"
 CONTRADICTED = "contradicted"
 UNRESOLVED = "unresolved"
+#: A claim with a factor ("much better" = below half) whose direction may hold but whose
+#: factor the intervals rule out.
+WEAKER = "weaker than claimed"
 #: Metrics the comparison claims are judged with.
 COMPARISON_METRICS = ("fluctuation", "spread_window")
 #: Spread tolerances (units of material) at which the time claims of case 1 are judged.
 SETTLE_TOLERANCES = (1.0, 1.5, 2.0, 3.0)
 #: "Comparable": a ratio within these bounds.
 COMPARABLE = (2.0 / 3.0, 1.5)
+#: Family-wise rate of any wrong "supported" or "contradicted" verdict, by sampling error alone,
+#: over all judgments (Bonferroni).
+FAMILY_ALPHA = 0.05
 
 
 @dataclass(frozen=True)
@@ -101,7 +125,7 @@ CLAIMS: tuple[Claim, ...] = (
 
 
 def _scaled(e: Estimate, k: float) -> Estimate:
-    return Estimate(e.mean * k, e.low * k, e.high * k, e.n, e.missing)
+    return Estimate(e.mean * k, e.low * k, e.high * k, e.n, e.missing, e.confidence)
 
 
 def _judge(claim: Claim, ea: Estimate, eb: Estimate | None) -> tuple[str, str]:
@@ -136,12 +160,21 @@ def _judge(claim: Claim, ea: Estimate, eb: Estimate | None) -> tuple[str, str]:
     # Contradicted when A is separated from B itself on the wrong side (not only from B x factor).
     if ci_separated(ea, eb) == -want:
         return CONTRADICTED, txt
+    # Resolved short of the factor (e.g. above B but surely not twice B): not "unresolved".
+    if claim.factor != 1 and sep == -want:
+        return WEAKER, txt
     return UNRESOLVED, txt
+
+
+def judgment_level(judgments: int, family_alpha: float = FAMILY_ALPHA) -> float:
+    """Confidence level of each interval when ``judgments`` verdicts share ``family_alpha``."""
+    return 1.0 - family_alpha / max(int(judgments), 1)
 
 
 def evaluate_claims(
     estimates: dict[str, dict[str, Estimate]],
     tolerances: dict[float, dict[str, dict[str, Estimate]]] | None = None,
+    family_alpha: float = FAMILY_ALPHA,
 ) -> pd.DataFrame:
     """Judge every claim.
 
@@ -149,13 +182,22 @@ def evaluate_claims(
     ``tolerances[tol][case][metric]``: the settling/recovery estimates at other spread
     tolerances, for the time claims. One row per (claim, metric or tolerance), with
     ``verdict`` and ``numbers``, plus ``overall`` per claim: the common verdict, or
-    ``depends on the metric`` when the rows disagree.
+    ``depends on the metric`` when the rows disagree. Every judgment uses intervals at
+    :func:`judgment_level` (Bonferroni over all judgments at ``family_alpha``), given in the
+    ``confidence`` column.
     """
+    n_about = sum(c.kind == "about" for c in CLAIMS)
+    k = n_about * len(tolerances or {}) + (len(CLAIMS) - n_about) * len(COMPARISON_METRICS)
+    level = judgment_level(k, family_alpha)
+
+    def lv(e: Estimate) -> Estimate:
+        return e.at_level(level)
+
     rows = []
     for c in CLAIMS:
         if c.kind == "about":
             for tol, est in sorted((tolerances or {}).items()):
-                v, txt = _judge(c, est[c.a][c.metric], None)
+                v, txt = _judge(c, lv(est[c.a][c.metric]), None)
                 rows.append(
                     {
                         "claim": c.key,
@@ -167,7 +209,7 @@ def evaluate_claims(
                 )
             continue
         for metric in COMPARISON_METRICS:
-            v, txt = _judge(c, estimates[c.a][metric], estimates[c.b][metric])
+            v, txt = _judge(c, lv(estimates[c.a][metric]), lv(estimates[c.b][metric]))
             rows.append(
                 {"claim": c.key, "text": c.text, "judged_by": metric, "verdict": v, "numbers": txt}
             )
@@ -177,4 +219,6 @@ def evaluate_claims(
         vs = set(grp["verdict"])
         overall[key] = vs.pop() if len(vs) == 1 else "depends on the metric"
     frame["overall"] = frame["claim"].map(overall)
+    frame["confidence"] = level
+    frame["judgments"] = len(frame)
     return frame

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import metrics as mt
-from analysis.claims import CLAIMS, SETTLE_TOLERANCES, evaluate_claims
+from analysis.claims import CLAIMS, COMPARABLE, FAMILY_ALPHA, SETTLE_TOLERANCES, evaluate_claims
 from analysis.stats import Estimate, mean_ci
 from swarmsim import io as sio
 from swarmsim.aggregate import simulate_aggregate
@@ -224,9 +224,12 @@ def run_paper(
             rep = run_checks(run.scenario, random_states=CHECK_RANDOM_STATES, montecarlo=False)
             verdicts[case] = {
                 "verdict": rep.verdict,
+                "exit_status": rep.exit_status,
+                "certified_by": rep.certified_by,
                 "violated": [f"{r.name} ({r.proposition})" for r in rep.violated],
-                "not_applicable": [r.proposition for r in rep.results if not r.applicable],
-                "holds": [r.name for r in rep.results if r.holds],
+                "not_applicable": [r.proposition for r in rep.propositions if not r.applicable],
+                "holds": [r.name for r in rep.propositions if r.holds],
+                "extra_violated": [r.name for r in rep.extras if r.violated],
             }
     claims = evaluate_claims(
         {c: r.estimates for c, r in runs.items()},
@@ -244,7 +247,8 @@ def _report(res: PaperResult) -> str:
         "",
         f"Seven cases of Table 1 (scenarios/paper/), aggregate model, {res.replicates} replicates each, "
         f"seed {'of each scenario file' if res.seed is None else res.seed}. Every number is an ensemble mean with its "
-        "95% confidence interval (t interval over replicates).",
+        "95% confidence interval (t interval over replicates); the claims below are judged with wider "
+        "intervals (multiple testing, see there).",
         "",
         "Metrics (analysis.metrics): *fluctuation* = temporal standard deviation of each buffer over steps 250-300, "
         "averaged over the 12 buffers; *spread_window* = population standard deviation of the 12 levels, averaged over "
@@ -275,21 +279,53 @@ def _report(res: PaperResult) -> str:
     ]
     if res.checks:
         lines += ["", "## What the propositions certify (`swarmsim check`, no Monte Carlo)", ""]
+        lines += [
+            "Proposition checks set the exit status of `swarmsim check` (0: no applicable proposition "
+            "violated, 1: one is); a proposition whose hypotheses the design does not meet is *not "
+            "applicable*, never passed. *Extra* robustness checks are not propositions of the paper "
+            "(they change the exit status only with `--strict`).",
+            "",
+        ]
         for case, v in res.checks.items():
             viol = ", ".join(v["violated"]) or "none"
             na = ", ".join(dict.fromkeys(v["not_applicable"])) or "none"
+            cert = (
+                f"stability certified by {', '.join(v['certified_by'])}"
+                if v["certified_by"]
+                else "not certified"
+            )
+            extra = ", ".join(v["extra_violated"]) or "none"
             lines.append(
-                f"- case {case}: **{v['verdict']}**; violated: {viol}; not applicable: {na}"
+                f"- case {case}: propositions **{v['verdict']}** (exit {v['exit_status']}), {cert}; "
+                f"violated: {viol}; not applicable: {na}; extra checks violated: {extra}"
             )
         lines += [
             "",
             "Cases 2-1 and 3-1 (consensus law, delta = 0) do not meet (47). Cases 2-2 and 3-2 have a delay but no "
             "compensator, so Props. 6/7 do not apply: nothing certifies them, although their design checks hold. In "
-            "case 3-3 (d_n = 12, true delays 8-11) Prop. 9 does not apply, and its storage function, evaluated on the "
-            "true plant, increases at visited states: the paper's hypothesis that d_n = max d is enough is not "
-            "certified by that function.",
+            "case 3-3 (d_n = 12, true delays 8-11) Prop. 9 does not apply, so nothing certifies it either; the extra "
+            "check finds that Prop. 9's storage function, evaluated on the true plant, increases at visited states: "
+            "the paper's choice d_n = max d is not certified by that function (which does not make the loop "
+            "unstable: the ensembles below show how it behaves).",
         ]
-    lines += ["", "## The paper's claims", ""]
+    level = float(claims.confidence.iloc[0])
+    lines += [
+        "",
+        "## The paper's claims",
+        "",
+        f"Each claim is judged per metric ({int(claims.judgments.iloc[0])} judgments in all) with "
+        f"t intervals at {100 * level:.2f}% confidence, not 95%: Bonferroni over the judgments, so "
+        f"the chance that any verdict below is *supported* or *contradicted* by sampling error alone "
+        f"is at most {100 * FAMILY_ALPHA:g}%. The intervals shown here are these wider ones. "
+        "*Supported*: the intervals are separated in the claimed direction (for *much better* / "
+        "*large amplitude*, beyond a factor 2; for *comparable*, the ratio's interval lies in "
+        f"[{COMPARABLE[0]:.3g}, {COMPARABLE[1]:.3g}]; for *about*, the interval lies in the stated "
+        "range); *contradicted*: separated the other way; *weaker than claimed*: the factor is ruled "
+        "out, the direction is not; *unresolved*: the ensembles cannot tell. "
+        "Claims without a factor (*better*, *slightly better*, *worse*) are supported by any "
+        "difference the ensembles resolve, however small.",
+        "",
+    ]
     for c in CLAIMS:
         grp = claims[claims.claim == c.key]
         overall = grp.overall.iloc[0]

@@ -8,6 +8,7 @@ that had no value, e.g. a run that never settled), never a bare number.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import stats
@@ -16,6 +17,12 @@ __all__ = ["CONFIDENCE", "Estimate", "ci_separated", "mean_ci", "standardized_me
 
 #: Confidence level of every interval the analysis layer reports.
 CONFIDENCE = 0.95
+
+
+@lru_cache(maxsize=256)
+def _t_quantile(q: float, df: int) -> float:
+    """Student's t quantile (cached: the claims re-level many estimates at a few levels)."""
+    return float(stats.t.ppf(q, df))
 
 
 @dataclass(frozen=True)
@@ -39,6 +46,18 @@ class Estimate:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def at_level(self, confidence: float) -> Estimate:
+        """The same estimate with its t interval at another ``confidence`` (the standard error
+        is recovered from this interval's half-width)."""
+        if not (0.0 < confidence < 1.0):
+            raise ValueError(f"confidence = {confidence}: must lie in (0, 1)")
+        if self.n < 2 or not np.isfinite(self.half_width):
+            return Estimate(self.mean, self.low, self.high, self.n, self.missing, confidence)
+        df = self.n - 1
+        sem = self.half_width / _t_quantile(0.5 + self.confidence / 2.0, df)
+        h = sem * _t_quantile(0.5 + confidence / 2.0, df)
+        return Estimate(self.mean, self.mean - h, self.mean + h, self.n, self.missing, confidence)
 
     def __str__(self) -> str:
         if not np.isfinite(self.mean):

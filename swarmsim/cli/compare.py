@@ -32,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_argument(p)
     p.add_argument(
         "--replicates",
+        "-R",
         type=int,
         default=400,
         metavar="R",

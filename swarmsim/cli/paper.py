@@ -28,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--replicates",
+        "-R",
         type=int,
         default=1000,
         metavar="R",
