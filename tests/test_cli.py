@@ -45,6 +45,7 @@ def test_run_writes_the_documented_files(tmp_path, capsys):
     )
     assert s["design"]["routes"] == [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [6, 1]]
     assert all(8 <= d <= 12 for d in s["design"]["delays"])
+    assert s["delay_kind"] == "route" and s["delay_range"] == [8, 12]
     assert s["design"]["delta_min"] == pytest.approx(2.1832, abs=1e-4)
     assert (out / "scenario.toml").read_text().startswith("#")
     routes = pd.read_parquet(out / "routes.parquet")

@@ -117,8 +117,13 @@ class AggregateResult:
 
     def summary(self) -> dict:
         err = np.abs(self.mass_balance_error()).max()
+        tr = self.scenario.transport
+        # design.delays holds one delay per route; for per-trip draws that is the upper bound
+        # the design was made for, so the range the simulator drew from is reported beside it.
+        drawn = {} if tr.kind == "fixed" else {"delay_range": [int(tr.low), int(tr.high)]}
         return {
-            "delay_kind": self.scenario.transport.kind,
+            "delay_kind": tr.kind,
+            **drawn,
             "mass_balance_max_error": float(err),
             "in_transit_final_mean": float(self.in_transit[:, -1].mean()),
             "backend": self.backend,
