@@ -71,3 +71,19 @@ def test_layout_when_all_pps_coincide():
     lay = FloorLayout.from_factory(f)
     assert lay.half_side == 1.0
     assert np.isfinite(lay.graph_xy).all()
+
+
+def test_nearest_distance_brute_force_equals_kd_tree(monkeypatch):
+    """The numpy path (small floors) and the k-d tree path (large floors) agree, and ignore
+    PPs that share a point."""
+    import swarmsim.recording.floor as floor
+
+    rng = np.random.default_rng(np.random.SeedSequence(7))
+    xy = rng.uniform(0.0, 50.0, (300, 2))
+    xy[17] = xy[3]  # two PPs at one point: not a distance of 0
+    pairs = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    want = pairs[pairs > 0].min()
+    assert floor._nearest_positive_distance(xy) == pytest.approx(want, rel=1e-12)
+    monkeypatch.setattr(floor, "_BRUTE_FORCE_MAX_PP", 10)
+    assert floor._nearest_positive_distance(xy) == pytest.approx(want, rel=1e-12)
+    assert floor._nearest_positive_distance(np.zeros((4, 2))) is None

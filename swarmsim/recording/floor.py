@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from swarmsim.factory.factory import Factory
 
@@ -29,6 +28,34 @@ _FRAME_FRACTION = 0.2
 
 #: Half side (metres) used when all PPs sit at one point.
 _FALLBACK_HALF_SIDE = 1.0
+
+#: Up to this many PPs the nearest distance is found by brute force with numpy; above it
+#: with a k-d tree. scipy.spatial is imported only then: it costs 0.1-0.2 s to import, a
+#: fifth of what a recording adds to a 1,000-vehicle run.
+_BRUTE_FORCE_MAX_PP = 2000
+
+#: Rows of the pairwise-distance block computed at once (bounds memory at ~16 MB for 2,000 PPs).
+_CHUNK_ROWS = 512
+
+
+def _nearest_positive_distance(xy: np.ndarray) -> float | None:
+    """Smallest distance (metres) between two PPs at different points; None if there is none."""
+    n = xy.shape[0]
+    if n < 2:
+        return None
+    if n > _BRUTE_FORCE_MAX_PP:
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(xy).query(xy, k=2)
+        positive = dist[:, 1][dist[:, 1] > 0]
+        return float(positive.min()) if positive.size else None
+    best = np.inf
+    for lo in range(0, n, _CHUNK_ROWS):
+        d = np.linalg.norm(xy[lo : lo + _CHUNK_ROWS, None, :] - xy[None, :, :], axis=2)
+        d = d[d > 0]
+        if d.size:
+            best = min(best, float(d.min()))
+    return best if np.isfinite(best) else None
 
 
 @dataclass(frozen=True)
@@ -56,11 +83,8 @@ class FloorLayout:
     def from_factory(cls, factory: Factory) -> FloorLayout:
         xy = np.asarray(factory.positions, dtype=float)
         segments = np.stack([xy[factory.route_source], xy[factory.route_dest]], axis=1)
-        # Nearest-neighbour distance with a k-d tree: O(N log N), fine for N = 10,000.
-        dist, _ = cKDTree(xy).query(xy, k=2)
-        nearest = dist[:, 1]
-        positive = nearest[nearest > 0]
-        half = _FRAME_FRACTION * float(positive.min()) if positive.size else _FALLBACK_HALF_SIDE
+        nearest = _nearest_positive_distance(xy)
+        half = _FALLBACK_HALF_SIDE if nearest is None else _FRAME_FRACTION * nearest
         lo, hi = xy.min(axis=0), xy.max(axis=0)
         extent = float((hi - lo).max())
         scale = GRAPH_EXTENT_POINTS / extent if extent > 0 else 1.0
