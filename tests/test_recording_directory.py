@@ -214,3 +214,19 @@ def test_stub_scenario_copy_falls_back_to_the_summary_routes(result_dir, tmp_pat
     paths = set(RrdReader(out).store().schema().entity_paths())
     assert {"/factory/graph", "/buffers/pp3/output"} <= paths
     assert "/events" not in paths  # the disturbances were in the scenario file only
+
+
+def test_tables_in_memory_are_used_instead_of_the_files(result_dir, tmp_path):
+    """``tables=`` frames replace the files of the same name (here a trajectories frame whose
+    levels differ from the file's by +0.5); names that are not result files are an error."""
+    traj = pd.read_parquet(result_dir / "trajectories.parquet")
+    shifted = traj.assign(level=traj["level"] + 0.5)
+    out = record_directory(result_dir, tmp_path / "mem.rrd", tables={"trajectories": shifted})
+    _, vals = scalar_rows(out, "/buffers/pp1/input")
+    assert vals[5] == level(0, 5, 1, "input") + 0.5
+    _, from_disk = scalar_rows(
+        record_directory(result_dir, tmp_path / "disk.rrd"), "/buffers/pp1/input"
+    )
+    assert from_disk[5] == level(0, 5, 1, "input")
+    with pytest.raises(RecordingError, match="tables"):
+        record_directory(result_dir, tmp_path / "bad.rrd", tables={"trajectory": traj})

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,10 @@ from swarmsim.scenario.builtin import resolve_scenario
 from swarmsim.scenario.loader import load_scenario
 from swarmsim.scenario.model import Scenario
 
-__all__ = ["levels_from_trajectories", "load_factory", "record_directory"]
+__all__ = ["RESULT_TABLES", "levels_from_trajectories", "load_factory", "record_directory"]
+
+#: The result files a recording reads (docs/architecture.md), without ``.parquet``.
+RESULT_TABLES = ("trajectories", "routes", "positions", "trips", "events")
 
 
 def record_directory(
@@ -39,10 +43,14 @@ def record_directory(
     samples_per_step: int = 4,
     spawn: bool = False,
     factory: Factory | None = None,
+    tables: Mapping[str, pd.DataFrame] | None = None,
 ) -> Path:
     """Record replicate ``replicate`` of the run in ``result_dir`` to ``rrd_path``.
 
-    ``factory`` overrides the factory read from ``scenario.toml``. Sim time per step is
+    ``factory`` overrides the factory read from ``scenario.toml``. ``tables`` maps result
+    file names without ``.parquet`` (``trajectories``, ``routes``, ``positions``, ``trips``,
+    ``events``) to frames already in memory, e.g. the ``result.tables()`` that ``swarmsim
+    run`` has just written: those files are then not read back. Sim time per step is
     ``summary["step_seconds"]`` when the summary has it, else 1 s.
     """
     root = Path(result_dir)
@@ -53,17 +61,26 @@ def record_directory(
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise RecordingError(str(root / "summary.json"), "steps", steps, "an integer >= 1")
     design = summary.get("design") or {}
-    traj = _read(root / "trajectories.parquet", required=True)
+    given = dict(tables or {})
+    unknown = sorted(set(given) - set(RESULT_TABLES))
+    if unknown:
+        raise RecordingError(
+            "record_directory", "tables", unknown, f"names among {', '.join(RESULT_TABLES)}"
+        )
+
+    def table(name: str, required: bool = False) -> pd.DataFrame | None:
+        if name in given:
+            return given[name]
+        return _read(root / f"{name}.parquet", required=required)
+
+    traj = table("trajectories", required=True)
     levels = levels_from_trajectories(traj, replicate, root / "trajectories.parquet")
     if factory is None:
         factory, scenario = load_factory(root, summary, levels[0])
     else:
         scenario = _find_scenario(root, summary)
     delays = _delays(design, factory, root / "summary.json")
-    frames = {
-        name: _replicate_rows(_read(root / f"{name}.parquet"), replicate)
-        for name in ("routes", "positions", "trips", "events")
-    }
+    frames = {name: _replicate_rows(table(name), replicate) for name in RESULT_TABLES[1:]}
     events = _with_disturbances(frames["events"], scenario, steps)
     return record_run(
         rrd_path,
