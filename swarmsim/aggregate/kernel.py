@@ -1,7 +1,7 @@
 """Compiled step loop of the aggregate model (numba), parallel over replicates.
 
 The kernel performs exactly the operations of the NumPy step in
-:mod:`swarmsim.aggregate.model`, in the same order per element, so the two agree to the
+:mod:`swarmsim.aggregate.reference`, in the same order per element, so the two agree to the
 last bit for the same uniforms (tests check this). It exists for speed: one pass over each
 replicate's state per step instead of some forty array passes, and both cores at once.
 """

@@ -1,0 +1,90 @@
+"""What both backends of the aggregate model precompute from a scenario and its design:
+routes, gains, dead zones, flows, disturbances, the compensator's coefficients per lag."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from swarmsim.scenario.model import Scenario
+from swarmsim.theory.design import Design
+
+__all__ = ["DRAW_BLOCK_BYTES", "StepPlan", "draw_block"]
+
+#: Random numbers are drawn per replicate in blocks of steps; a block's uniforms take at
+#: most this many bytes (float32), which bounds memory for large factories.
+DRAW_BLOCK_BYTES = 128 * 2**20
+
+
+def draw_block(steps: int, routes: int, replicates: int) -> int:
+    """Steps per block of draws: all of them when the uniforms fit in DRAW_BLOCK_BYTES."""
+    return max(1, min(steps, DRAW_BLOCK_BYTES // max(1, 4 * routes * replicates)))
+
+
+def _one_hot(rows: np.ndarray, n: int, cols: np.ndarray | None = None) -> sp.csr_matrix:
+    """``(n, len(rows))`` CSR with a 1 at ``(rows[e], e)``: scatters route values onto PPs."""
+    m = len(rows) if cols is None else int(cols.max(initial=-1)) + 1
+    cols = np.arange(len(rows)) if cols is None else cols
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, m))
+
+
+class StepPlan:
+    """Everything the step loop needs that does not depend on the replicates."""
+
+    def __init__(self, scenario: Scenario, dsg: Design, steps: int) -> None:
+        f = scenario.factory
+        tr = scenario.transport
+        self.n, self.m, self.steps = f.n_pp, f.n_routes, steps
+        self.src, self.dst = f.route_source.copy(), f.route_dest.copy()
+        self.h = f.h[:, None]
+        self.scatter_out = _one_hot(self.src, self.n)
+        self.scatter_in = _one_hot(self.dst, self.n)
+        self.trip_delays = tr.kind == "trip"
+        self.low, self.high = tr.low, tr.high
+        self.delays = tr.delays.astype(np.int64)
+        self.ring_len = tr.max_delay + 1
+        # Fixed delays: one scatter matrix per distinct delay value.
+        self.delay_groups: list[tuple[int, sp.csr_matrix]] = []
+        if not self.trip_delays:
+            for dv in np.unique(self.delays):
+                mask = self.delays == dv
+                mat = sp.csr_matrix(
+                    (np.ones(mask.sum()), (self.dst[mask], np.flatnonzero(mask))),
+                    shape=(self.n, self.m),
+                )
+                self.delay_groups.append((int(dv), mat))
+        c = dsg.controllers
+        self.gain = c.gain[:, None]
+        self.delta = c.delta[:, None]
+        self.dead_zone = c.has_dead_zone
+        self.normalizer = c.normalizer
+        self.f = c.f
+        self.theta_max = c.theta_max
+        fl = scenario.flow_vector()
+        self.flow_in, self.flow_out = fl[0::2][:, None], fl[1::2][:, None]
+        self.has_flow_in, self.has_flow_out = bool(fl[0::2].any()), bool(fl[1::2].any())
+        self.disturbances = {
+            s: (a[0::2][:, None], a[1::2][:, None]) for s, a in scenario.disturbance_table().items()
+        }
+        # Compensator: y_I = c1[0,0] x_I + c1[0,1] x_O + sum_k ck[0,0] uI(t-k) + ck[0,1] uO(t-k)
+        self.compensators = dsg.compensators
+        self.compensated = any(cp is not None for cp in dsg.compensators)
+        self.hist_len = int(max((cp.d for cp in dsg.compensators if cp is not None), default=0))
+        n, k = self.n, self.hist_len
+        coef = np.zeros((k + 1, n, 2, 2))  # coef[0] multiplies x(t), coef[k] multiplies u(t-k)
+        for i, cp in enumerate(dsg.compensators):
+            if cp is None:
+                coef[0, i] = np.eye(2)
+                continue
+            cb = cp.C_blocks  # C_1 .. C_{d+1}; C_{j+1} multiplies u(t-d+j-1), j = 1..d
+            coef[0, i] = cb[0]
+            for j in range(1, cp.d + 1):
+                coef[cp.d - j + 1, i] = cb[j]
+        # Keep only the (lag, a, b) terms that are non-zero somewhere.
+        self.comp_terms = [
+            (lag, a, b, coef[lag, :, a, b][:, None])
+            for lag in range(k + 1)
+            for a in range(2)
+            for b in range(2)
+            if np.any(coef[lag, :, a, b] != 0.0)
+        ]

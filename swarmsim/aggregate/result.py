@@ -1,0 +1,121 @@
+"""The result of a run of the aggregate model: levels, material in transit, route signals."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from swarmsim.scenario.model import Scenario
+from swarmsim.theory.design import Design
+
+__all__ = ["AggregateResult", "levels_frame"]
+
+
+@dataclass(eq=False)
+class AggregateResult:
+    """Result of :func:`simulate_aggregate`.
+
+    Attributes
+    ----------
+    scenario, design:
+        What was run.
+    seed:
+        Root seed of the run.
+    levels:
+        ``(R, T+1, 2N)`` stock levels (units of material); may be a transposed view.
+    in_transit:
+        ``(R, T+1)`` units dispatched but not yet arrived (negative for virtual -1 units).
+    detail:
+        Replicate indices for which ``u_c`` and ``u_a`` are kept.
+    u_c, u_a:
+        ``(len(detail), T, M)`` controller outputs and actuator draws of the detailed replicates.
+    wall_s:
+        Wall time of the simulation, seconds.
+    """
+
+    scenario: Scenario
+    design: Design
+    seed: int
+    levels: np.ndarray
+    in_transit: np.ndarray
+    detail: tuple[int, ...]
+    u_c: np.ndarray
+    u_a: np.ndarray
+    route_delays: np.ndarray
+    wall_s: float = 0.0
+    backend: str = "compiled"
+    model: str = field(default="aggregate")
+
+    @property
+    def replicates(self) -> int:
+        return int(self.levels.shape[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.levels.shape[1] - 1)
+
+    def mass_balance_error(self) -> np.ndarray:
+        """``(R, T+1)``: buffers + in transit - (initial + flows + disturbances)."""
+        sc = self.scenario
+        t = np.arange(self.steps + 1)
+        expected = sc.factory.x0.sum() + sc.flow_vector().sum() * t
+        for step, amounts in sc.disturbance_table().items():
+            expected = expected + np.where(t >= step, amounts.sum(), 0.0)
+        total = self.levels.sum(axis=2) + self.in_transit
+        return total - expected[None, :]
+
+    def trajectories(self) -> pd.DataFrame:
+        """Tidy frame: ``replicate, step, pp, buffer, level``."""
+        return levels_frame(self.levels)
+
+    def routes_frame(self) -> pd.DataFrame:
+        """Tidy frame of the detailed replicates: ``replicate, step, route, u_c, u_a``."""
+        k, t, m = self.u_c.shape
+        return pd.DataFrame(
+            {
+                "replicate": np.repeat(np.asarray(self.detail, dtype=np.int32), t * m),
+                "step": np.tile(np.repeat(np.arange(t, dtype=np.int32), m), k),
+                "route": np.tile(np.arange(1, m + 1, dtype=np.int32), k * t),
+                "u_c": self.u_c.ravel(),
+                "u_a": self.u_a.ravel(),
+            }
+        )
+
+    def tables(self) -> dict[str, pd.DataFrame]:
+        return {"trajectories": self.trajectories(), "routes": self.routes_frame()}
+
+    def summary(self) -> dict:
+        err = np.abs(self.mass_balance_error()).max()
+        tr = self.scenario.transport
+        # design.delays holds one delay per route; for per-trip draws that is the upper bound
+        # the design was made for, so the range the simulator drew from is reported beside it.
+        drawn = {} if tr.kind == "fixed" else {"delay_range": [int(tr.low), int(tr.high)]}
+        return {
+            "delay_kind": tr.kind,
+            **drawn,
+            "mass_balance_max_error": float(err),
+            "in_transit_final_mean": float(self.in_transit[:, -1].mean()),
+            "backend": self.backend,
+        }
+
+
+def levels_frame(levels: np.ndarray) -> pd.DataFrame:
+    """``(R, T+1, 2N)`` levels as the tidy ``trajectories`` frame.
+
+    Rows are ordered by replicate, step, PP, buffer (input first).
+    """
+    r, t1, nb = levels.shape
+    n = nb // 2
+    return pd.DataFrame(
+        {
+            "replicate": np.repeat(np.arange(r, dtype=np.int32), t1 * nb),
+            "step": np.tile(np.repeat(np.arange(t1, dtype=np.int32), nb), r),
+            "pp": np.tile(np.repeat(np.arange(1, n + 1, dtype=np.int32), 2), r * t1),
+            "buffer": pd.Categorical.from_codes(
+                np.tile(np.arange(nb) % 2, r * t1), ["input", "output"]
+            ),
+            "level": np.ascontiguousarray(levels).ravel(),
+        }
+    )
