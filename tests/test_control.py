@@ -114,22 +114,9 @@ def test_guidance_value_by_hand():
     )
 
 
-@pytest.mark.parametrize("name", NORMALIZERS)
 @pytest.mark.parametrize("delta", [0.0, 1.5, [0.0, 1.0, 3.0, 0.2]])
-def test_guidance_into_equals_guidance(name, delta):
-    ctl = RouteControllers(
-        name,
-        gain=np.array([0.3, 0.75, 1.0, 2.0]),
-        delta=np.broadcast_to(delta, (4,)),
-        theta_max=THETA_MAX,
-    )
-    y = np.random.default_rng(1).normal(scale=4.0, size=(50, 4))
-    y_before = y.copy()
-    out, scratch, mask = np.empty_like(y), np.empty_like(y), np.empty(y.shape, dtype=bool)
-    res = ctl.guidance_into(y, out, scratch, mask)
-    assert res is out
-    np.testing.assert_array_equal(out, ctl.guidance(y))
-    np.testing.assert_array_equal(y, y_before)
+def test_has_dead_zone_when_any_route_has_one(delta):
+    ctl = RouteControllers("arctan", gain=np.full(4, 0.5), delta=np.broadcast_to(delta, (4,)))
     assert ctl.has_dead_zone == bool(np.any(np.asarray(delta) > 0))
 
 

@@ -66,18 +66,3 @@ class RouteControllers:
     def has_dead_zone(self) -> bool:
         """True when any route has a dead zone (``delta > 0``)."""
         return bool((self.delta > 0).any())
-
-    def guidance_into(
-        self, y_c: np.ndarray, out: np.ndarray, scratch: np.ndarray, mask: np.ndarray
-    ) -> np.ndarray:
-        """In-place :meth:`guidance` for the simulator's hot loop; ``y_c`` is left intact.
-
-        ``out`` and ``scratch`` are float arrays and ``mask`` a bool array of ``y_c``'s shape.
-        """
-        np.multiply(y_c, self.gain, out=out)
-        self.f(out, out=out)
-        if self.has_dead_zone:
-            np.abs(y_c, out=scratch)
-            np.less(scratch, self.delta, out=mask)
-            np.copyto(out, 0.0, where=mask)
-        return out
