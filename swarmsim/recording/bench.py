@@ -1,15 +1,23 @@
-"""Benchmarks of the recording: what recording a vehicle-level run adds to its wall time.
+"""Benchmarks of the recording: what ``--rerun`` adds to a vehicle-level run's wall time.
 
-``run_benchmarks()`` runs a vehicle-level run of 1,000 vehicles over 300 steps on a random
-200-PP factory (physical mode, positions sampled at the recording's 4 per step), records it
-with :func:`~swarmsim.recording.record.record_run`, and reports the run's wall time, the
-recording's wall time and file size, and their ratio (target: recording <= 50% of the run).
-It also records 1,000 synthetic vehicles on the paper's cycle, which needs no simulator.
+The judged figure is measured the way a user meets it: ``swarmsim run SCENARIO --model
+vehicle`` with and without ``--rerun FILE.rrd``, each a fresh process, on a random 200-PP
+factory with 1,000 vehicles over 300 steps (physical mode). With ``--rerun`` the run samples
+vehicle positions 4 times a step instead of once, writes the larger ``positions.parquet``,
+imports rerun and records the results directory; all of that is the recording's cost.
+Each variant is run twice and the faster time kept (the machine is shared; the minimum is
+the least disturbed). Target: the recording adds at most 50% to the run's wall time.
+
+Reported beside it, not judged: the time of ``record_directory`` alone in a warm process,
+the time to import :mod:`swarmsim.recording` (rerun) into a process that has the simulator,
+the .rrd size, and a recording of 1,000 synthetic vehicles that needs no simulator.
 Each figure is a dict ``name, value, unit, target, ok, note``.
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -19,96 +27,92 @@ import numpy as np
 
 from swarmsim.benchmarks import bench_row
 from swarmsim.factory.topologies import build_topology
-from swarmsim.recording.directory import levels_from_trajectories
-from swarmsim.recording.record import record_run
 from swarmsim.recording.synthetic import synthetic_positions, synthetic_trips
 
-__all__ = ["OVERHEAD_TARGET", "run_benchmarks"]
+__all__ = ["OVERHEAD_TARGET", "bench_scenario_toml", "run_benchmarks"]
 
-#: Largest admissible recording time as a fraction of the vehicle-level run's wall time.
+#: Largest admissible extra wall time of ``--rerun``, as a fraction of the run without it.
 OVERHEAD_TARGET = 0.5
 
 #: Samples per step of the benchmark recordings (the recording's default).
 SAMPLES_PER_STEP = 4
 
+#: Timed runs of each CLI variant (the fastest is kept).
+REPEATS = 2
 
-def _bench_scenario(size: int, fleet: int, steps: int, seed: int = 1):
-    from swarmsim.scenario.loader import parse_scenario
 
-    # Unequal initial stocks, so that the guidance keeps the fleet moving.
+def bench_scenario_toml(size: int, fleet: int, steps: int, seed: int = 1) -> str:
+    """The benchmark scenario as TOML: a random ``size``-PP factory, ``fleet`` vehicles.
+
+    The initial stocks are drawn unequal (seeded), so that the guidance keeps the fleet
+    moving; positions keep the default interval (one step), as in a run without --rerun.
+    """
     rng = np.random.default_rng(np.random.SeedSequence(seed))
-    table = {
-        "name": f"bench-random-{size}",
-        "steps": steps,
-        "seed": seed,
-        "factory": {
-            "topology": "random",
-            "size": size,
-            "production_gain": 0.1,
-            "input_levels": rng.uniform(0, 40, size).round(1).tolist(),
-            "output_levels": rng.uniform(0, 40, size).round(1).tolist(),
-        },
-        "control": {"law": "procedure1", "gain": 0.5},
-        "transport": {"delay": 3},
-        "vehicles": {
-            "mode": "physical",
-            "fleet": fleet,
-            "position_interval": 1.0 / SAMPLES_PER_STEP,
-        },
-    }
-    return parse_scenario(table, "<recording bench>")
-
-
-def _record(path: Path, **kwargs) -> tuple[float, float]:
-    t0 = time.perf_counter()
-    record_run(path, samples_per_step=SAMPLES_PER_STEP, **kwargs)
-    return time.perf_counter() - t0, path.stat().st_size / 1e6
-
-
-def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int) -> list[dict]:
-    try:
-        from swarmsim.vehicles import simulate_vehicles
-    except ImportError as exc:  # the vehicle level is optional for this benchmark
-        return [
-            bench_row(
-                "recording/vehicle_run_s",
-                float("nan"),
-                "s",
-                note=f"vehicle level unavailable: {exc}",
-            )
-        ]
-    scenario = _bench_scenario(size, fleet, steps)
-    t0 = time.perf_counter()
-    res = simulate_vehicles(scenario, 1, steps=steps)
-    tabs = res.tables()  # positions are sampled here; `swarmsim run` does the same
-    run_s = time.perf_counter() - t0
-    rec_s, size_mb = _record(
-        tmp / "vehicle.rrd",
-        factory=scenario.factory,
-        levels=levels_from_trajectories(tabs["trajectories"], 0, "trajectories"),
-        steps=steps,
-        routes_frame=tabs["routes"],
-        positions_frame=tabs["positions"],
-        trips_frame=tabs["trips"],
-        events_frame=tabs["events"],
+    inputs = ", ".join(f"{v:.1f}" for v in rng.uniform(0, 40, size))
+    outputs = ", ".join(f"{v:.1f}" for v in rng.uniform(0, 40, size))
+    return (
+        f'name = "bench-random-{size}"\nsteps = {steps}\nseed = {seed}\n\n'
+        f'[factory]\ntopology = "random"\nsize = {size}\nproduction_gain = 0.1\n'
+        f"input_levels = [{inputs}]\noutput_levels = [{outputs}]\n\n"
+        '[control]\nlaw = "procedure1"\ngain = 0.5\n\n[transport]\ndelay = 3\n\n'
+        f'[vehicles]\nmode = "physical"\nfleet = {fleet}\n'
     )
+
+
+def _cli_seconds(args: list[str], repeats: int) -> float:
+    """Fastest wall time (s) of ``python -m swarmsim.cli.main ARGS`` over ``repeats`` runs."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "swarmsim.cli.main", *args],
+            check=True,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+        )
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _import_seconds() -> float:
+    """Time (s) to import swarmsim.recording into a process that has the simulator."""
+    code = (
+        "import time, swarmsim.cli.main, swarmsim.vehicles\n"
+        "t = time.perf_counter(); import swarmsim.recording\n"
+        "print(time.perf_counter() - t)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True
+    ).stdout
+    return float(out.split()[-1])
+
+
+def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -> list[dict]:
+    scenario = tmp / "bench.toml"
+    scenario.write_text(bench_scenario_toml(size, fleet, steps))
+    base = ["run", str(scenario), "--model", "vehicle", "-q"]
+    plain_s = _cli_seconds([*base, "--out", str(tmp / "plain")], repeats)
+    rrd = tmp / "run.rrd"
+    rerun_s = _cli_seconds([*base, "--out", str(tmp / "rec"), "--rerun", str(rrd)], repeats)
+    from swarmsim.recording import record_directory
+
+    t0 = time.perf_counter()
+    record_directory(tmp / "rec", tmp / "again.rrd", samples_per_step=SAMPLES_PER_STEP)
+    record_s = time.perf_counter() - t0
+    ratio = (rerun_s - plain_s) / plain_s
     what = f"{fleet} vehicles, {steps} steps, random {size}-PP factory, physical mode"
-    ratio = rec_s / run_s
     return [
         bench_row(
-            "recording/vehicle_run_s", run_s, "s", note=f"{what}: simulate_vehicles + tables()"
-        ),
-        bench_row(
-            "recording/vehicle_record_s",
-            rec_s,
+            "recording/vehicle_run_s",
+            plain_s,
             "s",
-            note=f"record_run of that run, {len(tabs['trips'])} trips",
+            note=f"swarmsim run --model vehicle ({what}), fresh process, best of {repeats}",
         ),
         bench_row(
-            "recording/vehicle_rrd_MB",
-            size_mb,
-            "MB",
-            note=f"{SAMPLES_PER_STEP} position samples per step",
+            "recording/vehicle_run_with_rerun_s",
+            rerun_s,
+            "s",
+            note=f"the same with --rerun (positions at {SAMPLES_PER_STEP} per step, recorded)",
         ),
         bench_row(
             "recording/vehicle_overhead_ratio",
@@ -116,12 +120,27 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int) -> list[dict]:
             "x run",
             target=f"<= {OVERHEAD_TARGET}",
             ok=bool(ratio <= OVERHEAD_TARGET),
-            note="recording wall time / vehicle-level run wall time (real vehicle-level output)",
+            note="(with --rerun - without) / without: sampling, import, recording, all included",
         ),
+        bench_row(
+            "recording/vehicle_record_s",
+            record_s,
+            "s",
+            note="record_directory of that run alone, in a process with rerun imported",
+        ),
+        bench_row(
+            "recording/import_s",
+            _import_seconds(),
+            "s",
+            note="import swarmsim.recording (rerun) after the simulator's modules",
+        ),
+        bench_row("recording/vehicle_rrd_MB", rrd.stat().st_size / 1e6, "MB", note=what),
     ]
 
 
 def _synthetic(tmp: Path, fleet: int, steps: int) -> list[dict]:
+    from swarmsim.recording import record_run
+
     factory = build_topology(
         "cycle",
         6,
@@ -133,31 +152,32 @@ def _synthetic(tmp: Path, fleet: int, steps: int) -> list[dict]:
     trips = synthetic_trips(factory, fleet, steps, rng)
     positions = synthetic_positions(factory, trips, steps, SAMPLES_PER_STEP)
     levels = 20.0 + np.cumsum(rng.normal(0.0, 1.0, (steps + 1, factory.n_buffers)), axis=0)
-    rec_s, size_mb = _record(
-        tmp / "synthetic.rrd",
+    path = tmp / "synthetic.rrd"
+    t0 = time.perf_counter()
+    record_run(
+        path,
         factory=factory,
         levels=levels,
         steps=steps,
         positions_frame=positions,
         trips_frame=trips,
+        samples_per_step=SAMPLES_PER_STEP,
     )
+    rec_s = time.perf_counter() - t0
     what = f"{fleet} synthetic vehicles, {steps} steps, paper cycle"
     return [
-        bench_row(
-            "recording/synthetic_record_s",
-            rec_s,
-            "s",
-            note=f"{what}; no simulator run to compare with",
-        ),
-        bench_row("recording/synthetic_rrd_MB", size_mb, "MB", note=what),
+        bench_row("recording/synthetic_record_s", rec_s, "s", note=f"{what}; no simulator run"),
+        bench_row("recording/synthetic_rrd_MB", path.stat().st_size / 1e6, "MB", note=what),
     ]
 
 
 def run_benchmarks(quick: bool = False) -> list[dict[str, Any]]:
-    """Recording benchmarks; ``quick`` shrinks them (100 vehicles, 50 steps, 20 PPs)."""
+    """Recording benchmarks; ``quick`` shrinks them (100 vehicles, 50 steps, 20 PPs, one run
+    of each variant) and judges no target."""
     fleet, steps, size = (100, 50, 20) if quick else (1000, 300, 200)
     with tempfile.TemporaryDirectory(prefix="swarmsim-rec-bench-") as tmp:
-        rows = _vehicle_level(Path(tmp), size, fleet, steps) + _synthetic(Path(tmp), fleet, steps)
+        rows = _vehicle_level(Path(tmp), size, fleet, steps, 1 if quick else REPEATS)
+        rows += _synthetic(Path(tmp), fleet, steps)
     if quick:  # the target is stated for the full size; a smoke run does not judge it
         for row in rows:
             row["ok"] = None
@@ -165,7 +185,6 @@ def run_benchmarks(quick: bool = False) -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    for fig in run_benchmarks():
-        print(
-            f"{fig['name']:36s} {fig['value']:10.3f} {fig['unit']:6s} {fig['target'] or '':8s} {fig['note']}"
-        )
+    for fig in run_benchmarks(quick="--quick" in sys.argv[1:]):
+        target = fig["target"] or ""
+        print(f"{fig['name']:36s} {fig['value']:10.3f} {fig['unit']:6s} {target:8s} {fig['note']}")
