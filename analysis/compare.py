@@ -9,9 +9,8 @@ KS test rejects and the largest |SMD| is within noise (as a z statistic, Bonferr
 step and buffer at ``KS_ALPHA``); otherwise ``departs``, with where. |SMD| >= ``SMD_LARGE`` is
 called a large departure (Cohen), >= 0.2 medium.
 
-:func:`physical_sweep` varies one property of a physical floor at a time (fleet size, buffer
-capacity, transit variability, breakdowns) from a baseline and tabulates the departure from
-the aggregate model, with the floor's own figures (lost dispatches, utilisation).
+The physical-floor sweep (fleet size, capacity, transit variability, breakdowns) is in
+:mod:`analysis.sweep`.
 """
 
 from __future__ import annotations
@@ -42,8 +41,6 @@ __all__ = [
     "Comparison",
     "compare_levels",
     "compare_models",
-    "physical_sweep",
-    "sweep_figure",
 ]
 
 #: Family-wise false-alarm rate of the KS tests (Bonferroni over steps and buffers).
@@ -319,148 +316,6 @@ def _bands_figure(cmp: Comparison) -> bytes:
         f"vs {cmp.replicates[1]})",
         fontsize=11,
     )
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
-
-
-def default_sweep(scenario: Scenario, auto_fleet: int) -> list[tuple[str, Any, dict[str, Any]]]:
-    """One-factor-at-a-time variants of a physical floor: (factor, value, [vehicles] keys)."""
-    base_levels = np.concatenate([scenario.factory.input_levels, scenario.factory.output_levels])
-    d = int(max(scenario.transport.delays.max(initial=0), 1))
-    out: list[tuple[str, Any, dict[str, Any]]] = [("baseline", "auto fleet", {})]
-    for v in sorted({max(1, auto_fleet // k) for k in (2, 4, 8)}, reverse=True):
-        out.append(("fleet", v, {"fleet": v}))
-    # Capacities near the consensus level (where they bind), never below a buffer's initial level.
-    mean = float(base_levels.mean())
-    for c in (1.4 * mean, 1.15 * mean):
-        cap = {
-            "input": [round(max(float(v), c), 1) for v in scenario.factory.input_levels],
-            "output": [round(max(float(v), c), 1) for v in scenario.factory.output_levels],
-        }
-        out.append(("capacity", f"{c:.0f} units", {"capacity": cap}))
-    for k in (1, 2, 4):
-        out.append(
-            (
-                "transit spread",
-                f"{max(1, d - k)}-{d + k}",
-                {"transit": {"model": "trip", "min": max(1, d - k), "max": d + k}},
-            )
-        )
-    for mtbf, mttr in ((200.0, 10.0), (50.0, 20.0)):
-        out.append(
-            (
-                "breakdowns",
-                f"mtbf {mtbf:g}, mttr {mttr:g}",
-                {"breakdowns": {"mtbf": mtbf, "mttr": mttr}},
-            )
-        )
-    return out
-
-
-def physical_sweep(
-    scenario: Scenario,
-    replicates: int = 100,
-    seed: int | None = None,
-    *,
-    steps: int | None = None,
-    variants: list[tuple[str, Any, dict[str, Any]]] | None = None,
-    progress: Callable[[str], None] | None = None,
-) -> pd.DataFrame:
-    """One row per variant of a physical floor: departure from the aggregate model (largest
-    |SMD|, KS rejections), fluctuation of both, and the floor's lost dispatches, utilisation
-    and realized transport rate."""
-    from swarmsim.vehicles import simulate_vehicles
-
-    seed = scenario.seed if seed is None else int(seed)
-    agg = simulate_aggregate(scenario, replicates, seed=seed, steps=steps, detail=())
-    ds = sorted({d.step for d in scenario.disturbances})
-    base = {k: v for k, v in dict(scenario.vehicles).items() if k not in ("mode",)}
-    base["mode"] = "physical"
-    if variants is None:
-        probe = simulate_vehicles(
-            dataclasses.replace(scenario, vehicles=base), 1, seed=seed, steps=1, detail=()
-        )
-        variants = default_sweep(scenario, int(probe.summary()["fleet"]))
-    rows = []
-    for factor, value, keys in variants:
-        if progress:
-            progress(f"{factor} = {value}")
-        sc = dataclasses.replace(scenario, vehicles={**base, **keys})
-        veh = simulate_vehicles(sc, replicates, seed=seed + 1, steps=steps, detail=())
-        cmp = compare_levels(
-            scenario.name,
-            np.asarray(veh.levels),
-            agg.levels,
-            ("physical", "aggregate"),
-            disturbance_steps=ds,
-        )
-        s = veh.summary()
-        fl = cmp.metrics.set_index(["model", "metric"])["mean"]
-        rows.append(
-            {
-                "factor": factor,
-                "value": str(value),
-                "verdict": cmp.verdict,
-                "max_abs_smd": cmp.max_smd,
-                "max_smd_step": cmp.where["step"],
-                "max_abs_mean_difference": cmp.extra["max_abs_mean_difference"],
-                "mean_abs_mean_difference": cmp.extra["mean_abs_mean_difference"],
-                "ks_rejected": int(cmp.ks["rejected"].sum()),
-                "ks_tests": len(cmp.ks),
-                "fluctuation_physical": float(fl[("physical", "fluctuation")]),
-                "fluctuation_aggregate": float(fl[("aggregate", "fluctuation")]),
-                "spread_final_physical": float(fl[("physical", "spread_final")]),
-                "spread_final_aggregate": float(fl[("aggregate", "spread_final")]),
-                "fleet": s.get("fleet"),
-                "lost_dispatches_per_replicate": (s.get("lost_dispatches") or 0) / replicates,
-                "service_ratio": s.get("service_ratio"),
-                "utilisation": s.get("utilisation"),
-                "transport_rate": s.get("transport_rate"),
-                "requested_rate": s.get("requested_rate"),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def sweep_figure(table: pd.DataFrame, title: str) -> bytes:
-    """Per factor: the largest difference of the ensemble means from the aggregate model (units of
-    material) and the lost dispatches, for the baseline and each variant (PNG bytes)."""
-    factors = [f for f in dict.fromkeys(table.factor) if f != "baseline"]
-    base = table[table.factor == "baseline"].assign(value="baseline")
-    fig, axes = plt.subplots(
-        1, len(factors), figsize=(4.2 * len(factors), 4.4), squeeze=False, layout="constrained"
-    )
-    twins = []
-    for ax, factor in zip(axes[0], factors, strict=True):
-        grp = pd.concat([base, table[table.factor == factor]])
-        x = np.arange(len(grp))
-        ax.bar(
-            x - 0.2,
-            grp.max_abs_mean_difference,
-            width=0.4,
-            color="tab:red",
-            label="largest |mean difference| from the aggregate model",
-        )
-        ax.set_xticks(x, grp.value, rotation=25, ha="right", fontsize=8)
-        ax.set_ylabel("largest |mean difference| (units of material)", fontsize=8)
-        ax.set_xlabel(factor)
-        ax2 = ax.twinx()
-        ax2.bar(
-            x + 0.2,
-            grp.lost_dispatches_per_replicate,
-            width=0.4,
-            color="tab:grey",
-            label="lost dispatches per replicate",
-        )
-        ax2.set_ylabel("lost dispatches per replicate", fontsize=8)
-        twins.append(ax2)
-        ax.grid(True, axis="y", alpha=0.3)
-    h1, l1 = axes[0, 0].get_legend_handles_labels()
-    h2, l2 = twins[0].get_legend_handles_labels()
-    fig.legend(h1 + h2, l1 + l2, loc="outside lower center", ncol=2, fontsize=9)
-    fig.suptitle(title, fontsize=11)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)

@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 
-from analysis.compare import compare_levels, compare_models, physical_sweep
+from analysis.compare import compare_levels, compare_models
+from analysis.sweep import answer, physical_sweep
 from swarmsim.cli.main import main
 from swarmsim.scenario import load_scenario
 from swarmsim.vehicles import simulate_vehicles
@@ -58,10 +60,46 @@ def test_delay_one_step_off_departs():
 def test_physical_floor_departs_and_small_fleets_lose_dispatches():
     sc = load_scenario("paper/case-2-3")
     table = physical_sweep(sc, 12, variants=[("baseline", "auto", {}), ("fleet", 3, {"fleet": 3})])
-    base, small = table.iloc[0], table.iloc[1]
+    noise, base, small = (
+        table[table.factor == f].iloc[0] for f in ("noise floor", "baseline", "fleet")
+    )
     assert small.lost_dispatches_per_replicate > base.lost_dispatches_per_replicate
     assert small.utilisation > base.utilisation
     assert small.max_abs_mean_difference > base.max_abs_mean_difference
+    # Three vehicles for six routes cannot carry what the aggregate model moves: the model stops
+    # predicting the floor, far above what sampling alone gives.
+    assert small.predicts == "no" and noise.predicts == "yes"
+    assert small.mean_abs_mean_difference > 4 * noise.mean_abs_mean_difference
+    assert "fleet: stops predicting at 3" in " ".join(answer(table))
+
+
+def test_answer_names_the_first_value_beyond_the_tolerance():
+    rows = [
+        ("noise floor", "aggregate vs aggregate", 0.05),
+        ("baseline", "floor", 0.2),
+        ("fleet", "12", 0.4),
+        ("fleet", "6", 0.6),
+        ("fleet", "3", 2.0),
+        ("capacity", "25 units", 0.3),
+    ]
+    table = pd.DataFrame(
+        [
+            {
+                "factor": f,
+                "value": v,
+                "mean_abs_mean_difference": m,
+                "predicts": "yes" if m <= 0.5 else "no",
+            }
+            for f, v, m in rows
+        ]
+    )
+    text = answer(table, 0.5)
+    assert "baseline (floor): the aggregate model predicts the floor" in text[1]
+    assert "fleet: stops predicting at 6 (mean |difference| 0.60 units > 0.5)" in text
+    assert any(t.startswith("capacity: predicts at every value tried") for t in text)
+    # A noise floor above half the tolerance is flagged.
+    table.loc[0, "mean_abs_mean_difference"] = 0.3
+    assert "use more replicates" in " ".join(answer(table, 0.5))
 
 
 def test_cli_compare_writes_outputs(tmp_path, capsys):

@@ -60,6 +60,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-sweep", action="store_true", help="skip the physical-mode sweep")
     p.add_argument(
+        "--tolerance",
+        type=float,
+        default=None,
+        metavar="UNITS",
+        help="sweep: the aggregate model predicts the floor when the mean |difference| of the "
+        "ensemble-mean levels stays at or below this (units of material; default 0.5)",
+    )
+    p.add_argument(
         "--out",
         default="compare-results",
         metavar="DIR",
@@ -81,13 +89,14 @@ def _steps(text: str) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.compare import (
-        compare_models,
-        physical_sweep,
-        sweep_figure,
-    )  # only the CLI imports analysis
+    # Only the CLI imports the analysis layer.
+    from analysis.compare import compare_models
+    from analysis.sweep import PREDICT_TOL, answer, physical_sweep, sweep_figure
     from swarmsim.vehicles import VehicleConfig
 
+    tol = PREDICT_TOL if args.tolerance is None else args.tolerance
+    if not tol > 0:
+        raise SwarmsimError(f"--tolerance = {args.tolerance}: must be > 0 units of material")
     if args.replicates < 2 or args.sweep_replicates < 2:
         raise SwarmsimError(
             "--replicates and --sweep-replicates must be >= 2 (two-sample tests need two)"
@@ -106,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
             args.sweep_replicates,
             args.seed,
             progress=lambda s: print(f"swarmsim compare: sweep {s}", file=sys.stderr),
+            tol=tol,
         )
     with staged_directory(args.out) as stage:
         sio.write_json(cmp.to_dict(), stage / "compare.json")
@@ -115,22 +125,40 @@ def run(args: argparse.Namespace) -> int:
         if sweep is not None:
             sio.write_text(sweep.to_csv(index=False), stage / "sweep.csv")
             sio.write_bytes(
-                sweep_figure(sweep, f"{scenario.name}: physical floor vs aggregate model"),
+                sweep_figure(sweep, f"{scenario.name}: physical floor vs aggregate model", tol),
                 stage / "sweep.png",
             )
     print(f"{scenario.name}: vehicle level ({mode}) vs aggregate model: {cmp.verdict}")
     print(f"  {cmp.reason}")
     if sweep is not None:
+        print(
+            f"\nWhere does the aggregate model stop predicting the floor? (predicts: mean "
+            f"|difference| of the ensemble-mean levels <= {tol:g} units of material, averaged "
+            f"over steps and buffers; {args.sweep_replicates} replicates per row)"
+        )
         cols = [
             "factor",
             "value",
-            "verdict",
-            "max_abs_smd",
+            "predicts",
+            "mean_abs_mean_difference",
             "max_abs_mean_difference",
-            "ks_rejected",
+            "fleet",
             "lost_dispatches_per_replicate",
+            "service_ratio",
             "utilisation",
         ]
-        print(sweep[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+        head = {
+            "mean_abs_mean_difference": "mean|diff|",
+            "max_abs_mean_difference": "max|diff|",
+            "lost_dispatches_per_replicate": "lost/rep",
+            "service_ratio": "served",
+        }
+        print(
+            sweep[cols]
+            .rename(columns=head)
+            .to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.3g}")
+        )
+        for line in answer(sweep, tol):
+            print(f"  {line}")
     print(f"wrote {args.out}/")
     return 0
