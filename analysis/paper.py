@@ -186,12 +186,14 @@ def run_paper(
     progress: Callable[[str], None] | None = None,
     figures: bool = True,
     checks: bool = True,
+    check_options: dict | None = None,
 ) -> PaperResult:
     """Simulate the seven cases with ``replicates`` replicates each (seed: each file's own).
 
     With ``checks``, each case's design also goes through the proposition checks
     (:func:`analysis.checks.run_checks`, ``CHECK_RANDOM_STATES`` random states, no Monte Carlo),
-    so that the report can say which cases the propositions certify."""
+    so that the report can say which cases the propositions certify; ``check_options`` overrides
+    keyword arguments of ``run_checks`` (e.g. fewer random states in quick tests)."""
     runs: dict[str, CaseRun] = {}
     pngs: dict[str, bytes] = {}
     for fig_name in FIGURES:
@@ -221,7 +223,8 @@ def run_paper(
         for case, run in runs.items():
             if progress:
                 progress(f"{case} (checks)")
-            rep = run_checks(run.scenario, random_states=CHECK_RANDOM_STATES, montecarlo=False)
+            opts = {"random_states": CHECK_RANDOM_STATES, **(check_options or {})}
+            rep = run_checks(run.scenario, **opts, montecarlo=False)
             verdicts[case] = {
                 "verdict": rep.verdict,
                 "exit_status": rep.exit_status,

@@ -1,7 +1,8 @@
 """The paper's claims against ensembles of the seven cases (fast: 60 replicates; slow: 1000).
 
-Each claim the ensembles support is asserted by separated 95% confidence intervals; the claims
-whose verdict changes between the fluctuation and the spread metric are asserted to do so.
+Each claim the ensembles support is asserted by separated confidence intervals (at the
+Bonferroni level of analysis.claims, family-wise 5%); the claims whose verdict changes between
+the fluctuation and the spread metric are asserted to do so.
 """
 
 from __future__ import annotations
@@ -79,7 +80,8 @@ def test_claims_with_1000_replicates():
 
 
 def test_write_paper_outputs(tmp_path):
-    res = run_paper(4, steps=300)
+    # Few replicates and a light check budget: this test is about the files and the report.
+    res = run_paper(4, steps=300, check_options={"random_states": 300, "adversarial_starts": 2})
     write_paper(res, tmp_path)
     for name in ("fig9.png", "fig10.png", "fig11.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -97,6 +99,14 @@ def test_write_paper_outputs(tmp_path):
     for text in res.claims.text.unique():
         assert text in report
     assert "depends on the metric" in report
+    # The check summary separates the propositions from the extra check, per case.
+    assert "- case 1: propositions **holds** (exit 0), stability certified by Prop. 6" in report
+    assert "- case 2-1: propositions **violated** (exit 1), not certified" in report
+    line33 = next(x for x in report.splitlines() if x.startswith("- case 3-3:"))
+    assert "(exit 0), not certified" in line33 and "extra checks violated: plant9." in line33
+    # The multiple-testing level of the claims is stated.
+    k = int(res.claims.judgments.iloc[0])
+    assert f"({k} judgments in all)" in report and "at most 5%" in report
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.checks.design_checks import local_check, network_check, osp_check, prop8_check
-from analysis.checks.drift_checks import RANDOM_STATES, drift_checks
+from analysis.checks.drift_checks import ADVERSARIAL_STARTS, RANDOM_STATES, drift_checks
 from analysis.checks.montecarlo import MC_REPLICATES, Simulator, montecarlo_check
 from analysis.checks.result import CheckReport
 from swarmsim.scenario.model import Scenario
@@ -19,6 +19,7 @@ def run_checks(
     *,
     seed: int = 0,
     random_states: int = RANDOM_STATES,
+    adversarial_starts: int = ADVERSARIAL_STARTS,
     montecarlo: bool = True,
     mc_replicates: int = MC_REPLICATES,
     simulator: Simulator | None = None,
@@ -31,7 +32,13 @@ def run_checks(
     dsg = run_design(scenario.factory, scenario.control, scenario.transport.delays)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(46,)))
     results = [osp_check(dsg, rng=rng), network_check(dsg), local_check(dsg), prop8_check(dsg)]
-    results += drift_checks(scenario, dsg, seed=seed, random_states=random_states)
+    results += drift_checks(
+        scenario,
+        dsg,
+        seed=seed,
+        random_states=random_states,
+        adversarial_starts=adversarial_starts,
+    )
     if montecarlo:
         results.append(
             montecarlo_check(
