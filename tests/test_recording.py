@@ -576,3 +576,109 @@ def test_batched_series_equal_per_entity_send_columns(tmp_path):
     )
     with pytest.raises(ValueError, match="send_scalar_series"):
         send_scalar_series(rr.RecordingStream("x"), entities[:2], names, values, step, 1.0)
+
+
+# ---------------------------------------------------------------------- coarse positions + trips
+def coarse_frame(p, rows):
+    """positions.parquet rows ``(time, PP-or-point, state, route)`` of vehicle 1."""
+    return pd.DataFrame(
+        {
+            "time": [r[0] for r in rows],
+            "vehicle": 1,
+            "x": [r[1][0] for r in rows],
+            "y": [r[1][1] for r in rows],
+            "state": [r[2] for r in rows],
+            "route": [r[3] for r in rows],
+        }
+    )
+
+
+def one_trip(rows):
+    cols = ["vehicle", "route", "origin", "destination", "direction", "kind", "depart", "arrive"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def test_trips_fill_the_ticks_between_coarse_samples(tmp_path, cyc4):
+    """Vehicle 1 sampled once a step: idle at PP 1 at 0, loaded on route 1 at 1 and 2, idle
+    at PP 2 at 3; its trip departs at 0.5 and arrives at 2.5. With the trips, tau = 0.75 is
+    1/8 of the way and loaded, tau = 2.75 idle at PP 2; without them both are held."""
+    p = cyc4.positions
+    on = lambda f: p[0] + f * (p[1] - p[0])  # noqa: E731 - a point on route 1
+    frame = coarse_frame(
+        p,
+        [
+            (0.0, p[0], "idle", 0),
+            (1.0, on(0.25), "loaded", 1),
+            (2.0, on(0.75), "loaded", 1),
+            (3.0, p[1], "idle", 0),
+        ],
+    )
+    trips = one_trip([(1, 1, 1, 2, 1, "loaded", 0.5, 2.5)])
+    args = {"factory": cyc4, "levels": synthetic_levels(3, 8), "steps": 3, "positions_frame": frame}
+    record_run(tmp_path / "held.rrd", **args)
+    record_run(tmp_path / "filled.rrd", trips_frame=trips, **args)
+    held_xy, held_cls, tau, _ = vehicle_positions(tmp_path / "held.rrd")
+    xy, cls, _, _ = vehicle_positions(tmp_path / "filled.rrd")
+    k = {round(t * SPS): i for i, t in enumerate(tau)}
+    idle, loaded = 0, 1
+    np.testing.assert_allclose(xy[k[3], 0], on(1 / 8), atol=1e-5)
+    assert cls[k[3], 0] == loaded
+    np.testing.assert_allclose(xy[k[11], 0], p[1], atol=1e-5)
+    assert cls[k[11], 0] == idle
+    np.testing.assert_allclose(xy[k[6], 0], on(0.5), atol=1e-5)  # 1.5: on the trip, as before
+    # without the trips: waiting at PP 1 until the first sample on the route, late at PP 2
+    np.testing.assert_allclose(held_xy[k[3], 0], p[0], atol=1e-5)
+    assert held_cls[k[3], 0] == idle
+    np.testing.assert_allclose(held_xy[k[11], 0], on(0.75), atol=1e-5)
+    assert held_cls[k[11], 0] == loaded
+
+
+def test_trips_catch_a_turn_back_between_two_samples_on_one_route(tmp_path, cyc4):
+    """Loaded on route 1, half-way, at both samples 1 and 2, but a trip arrives at PP 2 at
+    1.5 and the next trip on route 1 takes the vehicle back from there (as a vehicle of a
+    case 2-3 run did): the samples alone would hold it still; the trips turn it at PP 2."""
+    p = cyc4.positions
+    on = lambda f: p[0] + f * (p[1] - p[0])  # noqa: E731
+    frame = coarse_frame(
+        p, [(1.0, on(0.5), "loaded", 1), (2.0, on(0.5), "loaded", 1), (3.0, p[0], "idle", 0)]
+    )
+    trips = one_trip([(1, 1, 1, 2, 1, "loaded", 0.5, 1.5), (1, 1, 2, 1, 1, "loaded", 1.5, 2.5)])
+    path = tmp_path / "turn.rrd"
+    record_run(
+        path,
+        factory=cyc4,
+        levels=synthetic_levels(3, 8),
+        steps=3,
+        positions_frame=frame,
+        trips_frame=trips,
+    )
+    xy, _, tau, _ = vehicle_positions(path)
+    k = {round(t * SPS): i for i, t in enumerate(tau)}
+    np.testing.assert_allclose(xy[k[6], 0], p[1], atol=1e-5)  # at PP 2 at 1.5, not mid-route
+    np.testing.assert_allclose(xy[k[5], 0], on(0.75), atol=1e-5)
+    np.testing.assert_allclose(xy[k[7], 0], on(0.75), atol=1e-5)
+
+
+def test_trips_that_contradict_the_samples_are_not_used(tmp_path, cyc4):
+    """A trip whose timing puts the vehicle elsewhere than a sample (here: lengthened by a
+    breakdown the samples show only as a slower advance) leaves the samples' own resampling."""
+    p = cyc4.positions
+    on = lambda f: p[0] + f * (p[1] - p[0])  # noqa: E731
+    frame = coarse_frame(
+        p, [(0.0, p[0], "idle", 0), (1.0, on(0.1), "loaded", 1), (2.0, on(0.2), "loaded", 1)]
+    )
+    trips = one_trip([(1, 1, 1, 2, 1, "loaded", 0.5, 2.5)])  # would be 1/4 and 3/4 of the way
+    path = tmp_path / "contra.rrd"
+    record_run(
+        path,
+        factory=cyc4,
+        levels=synthetic_levels(2, 8),
+        steps=2,
+        positions_frame=frame,
+        trips_frame=trips,
+    )
+    xy, cls, tau, _ = vehicle_positions(path)
+    k = {round(t * SPS): i for i, t in enumerate(tau)}
+    np.testing.assert_allclose(xy[k[3], 0], p[0], atol=1e-5)  # held, idle
+    assert cls[k[3], 0] == 0
+    np.testing.assert_allclose(xy[k[6], 0], on(0.15), atol=1e-5)  # interpolated samples

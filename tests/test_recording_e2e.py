@@ -195,3 +195,45 @@ def test_swarmsim_run_vehicle_level_with_rerun(tmp_path):
     assert pos.num_rows == 40 * 4 + 1
     n_vehicles = pd.read_parquet(out / "positions.parquet")["vehicle"].nunique()
     assert {len(v) for v in pos.column("Points2D:positions").to_pylist()} == {n_vehicles}
+
+
+#: Share of vehicle-ticks allowed more than 10 cm from the 4-per-step truth when a run's
+#: positions were sampled once a step (measured: 0.03% with the trips, 4% without them on
+#: this run; a breakdown the samples miss is the main remaining source).
+COARSE_OFF_SHARE = 0.005
+
+
+def test_swarmsim_rerun_of_positions_sampled_once_a_step(tmp_path):
+    """`swarmsim rerun DIR` on a vehicle-level run written with the default position
+    interval (one step) records 4 samples a step that follow the vehicles along their
+    routes: compared with the same run sampled at 4 per step, at most 0.5% of the
+    vehicle-ticks are more than 10 cm off, where holding the samples alone is off at 2%+."""
+    import dataclasses
+
+    from swarmsim.recording.motion import sample_ticks, tracks_from_positions
+    from swarmsim.vehicles import VehicleConfig, simulate_vehicles
+
+    steps, out, rrd = 100, tmp_path / "res", tmp_path / "coarse.rrd"
+    args = ["run", "paper/case-2-3", "--model", "vehicle", "--mode", "physical", "--fleet", "30"]
+    assert main([*args, "--steps", str(steps), "--out", str(out), "-q"]) == 0
+    coarse = pd.read_parquet(out / "positions.parquet")
+    assert np.unique(np.diff(np.unique(coarse["time"]))).tolist() == [1.0]
+    assert main(["rerun", str(out), "--out", str(rrd), "-q"]) == 0
+    pos = table(rrd, "/factory/floor/vehicles", "Points2D:positions")
+    got = np.array(pos.column("Points2D:positions").to_pylist(), dtype=float)
+    assert got.shape == (steps * 4 + 1, 30, 2)
+
+    sc = load_scenario(resolve_scenario("paper/case-2-3"))
+    cfg = VehicleConfig.from_table(
+        {"mode": "physical", "fleet": 30}, source="t", factory=sc.factory
+    )
+    res = simulate_vehicles(sc, 1, steps=steps, config=cfg)
+    fine = dataclasses.replace(res, config=dataclasses.replace(cfg, position_interval=0.25))
+    ticks = sample_ticks(steps, 4)
+    truth = tracks_from_positions(fine.positions().drop(columns="replicate"), ticks)
+    # the same run: the once-a-step samples are the truth's every fourth tick
+    np.testing.assert_allclose(got[::4], truth.xy[::4], atol=1e-4)
+    off = np.linalg.norm(got - truth.xy, axis=2) > 0.1
+    assert off.mean() <= COARSE_OFF_SHARE
+    held = tracks_from_positions(coarse.drop(columns="replicate"), ticks)  # samples alone
+    assert (np.linalg.norm(held.xy - truth.xy, axis=2) > 0.1).mean() > 4 * COARSE_OFF_SHARE

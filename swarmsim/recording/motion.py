@@ -5,8 +5,13 @@ The recording samples motion at ``samples_per_step`` ticks per control step,
 
 * ``positions.parquet`` (vehicle level): resampled at the ticks. Between two samples of a
   vehicle on the same route in the same state the position is interpolated linearly (both
-  samples lie on the route's segment, so every point between them does too); otherwise the
-  last sample is held, so a vehicle never cuts a corner.
+  samples lie on the route's segment, so every point between them does too); between two
+  samples that differ the last one is held, so a vehicle never cuts a corner. When the
+  trips are given too, they fill every tick between two samples (with positions sampled
+  once a step a trip can begin, end, or turn back along its route in between): on a trip
+  the vehicle is where the trip puts it, after it it waits at the next sample if that one
+  is idle, else the rule above applies; it always applies next to a ``broken`` sample,
+  since a breakdown stops a vehicle where the trips cannot tell.
 * ``trips.parquet`` (vehicle level, when no positions are given): a vehicle on a trip moves
   at constant speed from its origin PP (at ``depart``) to its destination PP (at
   ``arrive``); between trips it waits, idle, at the PP where its last trip ended, and before
@@ -31,6 +36,7 @@ from swarmsim.recording.inputs import RecordingError
 from swarmsim.recording.palette import STATE_CLASS
 
 __all__ = [
+    "ON_SAMPLE_TOL_M",
     "TransitPoints",
     "VehicleTracks",
     "sample_ticks",
@@ -43,6 +49,11 @@ __all__ = [
 #: Tolerance (steps) when matching a sample time to a tick: times such as ``k * 0.25``
 #: computed in floating point must land on tick ``k``.
 TICK_EPS = 1e-9
+
+#: Largest distance (metres) at which a trip's position and a position sample count as the
+#: same point: both are computed from the same PP coordinates, so they agree to ~1e-12 m
+#: unless the trip and the sample disagree about where the vehicle is.
+ON_SAMPLE_TOL_M = 1e-3
 
 
 def sample_ticks(steps: int, samples_per_step: int) -> np.ndarray:
@@ -143,8 +154,17 @@ def _on_tick_grid(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTracks | Non
     return VehicleTracks(ids=ids, xy=xy.reshape(n_ticks, n_veh, 2)[:, order], state=state[:, order])
 
 
-def tracks_from_positions(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTracks:
-    """Resample ``positions.parquet`` rows (one replicate) at ``ticks``."""
+def tracks_from_positions(
+    frame: pd.DataFrame,
+    ticks: np.ndarray,
+    trips: pd.DataFrame | None = None,
+    layout: FloorLayout | None = None,
+) -> VehicleTracks:
+    """Resample ``positions.parquet`` rows (one replicate) at ``ticks``.
+
+    With ``trips`` (``trips.parquet`` rows of the same replicate) and the floor ``layout``,
+    the ticks between two samples that differ are filled from the trips (module docstring).
+    """
     grid = _on_tick_grid(frame, ticks)
     if grid is not None:
         return grid
@@ -172,7 +192,76 @@ def tracks_from_positions(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTrac
     dt = np.where(moving, times[nxt] - times[idx], 1.0)
     frac = np.where(moving, np.clip((t - times[idx]) / dt, 0.0, 1.0), 0.0)
     pos = xy[idx] + frac[..., None] * (xy[nxt] - xy[idx])
-    return VehicleTracks(ids=ids, xy=pos.astype(np.float32), state=state[idx])
+    st = state[idx]
+    if trips is not None and layout is not None:
+        broken = STATE_CLASS["broken"]
+        # Every tick strictly between two samples: even two samples on one route in one
+        # state can hide a trip's end and the next trip's start back along the route.
+        gap = (
+            ~before
+            & (nxt > idx)
+            & (vidx[nxt] == vidx[idx])
+            & (times[nxt] > t + TICK_EPS)
+            & (state[idx] != broken)
+            & (state[nxt] != broken)
+        )
+        if gap.any():
+            samples = (times[idx], xy[idx], state[idx], times[nxt], xy[nxt], state[nxt])
+            _fill_from_trips(pos, st, gap, ids, trips, ticks, layout, samples)
+    return VehicleTracks(ids=ids, xy=pos.astype(np.float32), state=st)
+
+
+def _fill_from_trips(
+    pos: np.ndarray,
+    state: np.ndarray,
+    gap: np.ndarray,
+    ids: np.ndarray,
+    trips: pd.DataFrame,
+    ticks: np.ndarray,
+    layout: FloorLayout,
+    samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    """Overwrite ``pos`` / ``state`` ``(S, V)`` at the ``gap`` ticks from the trips, in place.
+
+    ``samples`` holds, for every tick, the time, position and state of the sample before
+    it and of the one after it. The trips are used between two samples only where they
+    agree with both: at each sample's time the trips put the vehicle at the sample's
+    position, or both say it is idle (where it idles is the sample's: the vehicle level's
+    aggregate mode returns an empty vehicle to its origin at once, which no trip records).
+    So a trip lengthened by a breakdown, or one still under way at the end of the run,
+    leaves the positions' own resampling in place; so does a vehicle without trips.
+    """
+    t0, xy0, st0, t1, xy1, st1 = samples
+    ran = trips[(trips["kind"].astype(str) != "lost") & trips["arrive"].notna()]
+    if ran.empty:
+        return
+    sample_times = np.unique(np.concatenate([t0[gap], t1[gap]]))
+    at_tick = tracks_from_trips(ran, ticks, layout)
+    at_sample = tracks_from_trips(ran, sample_times, layout)
+    n_known = at_tick.ids.size
+    col = np.minimum(np.searchsorted(at_tick.ids, ids), n_known - 1)
+    known = at_tick.ids[col] == ids
+    idle = STATE_CLASS["idle"]
+
+    def at(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        row = np.clip(np.searchsorted(sample_times, times), 0, sample_times.size - 1)
+        return at_sample.xy[row, col[None, :]].astype(float), at_sample.state[row, col[None, :]]
+
+    def same(trip_xy, trip_state, sample_xy, sample_state):
+        close = np.linalg.norm(trip_xy - sample_xy, axis=-1) <= ON_SAMPLE_TOL_M
+        return close | ((trip_state == idle) & (sample_state == idle))
+
+    agrees = same(*at(t0), xy0, st0) & same(*at(t1), xy1, st1)
+    use = gap & known[None, :] & agrees
+    trip_xy = at_tick.xy[:, col].astype(float)
+    trip_state = at_tick.state[:, col]
+    on_trip = use & (trip_state != idle)
+    pos[on_trip] = trip_xy[on_trip]
+    state[on_trip] = trip_state[on_trip]
+    # After its trip the vehicle waits where the idle sample that follows has it.
+    waits = use & (trip_state == idle) & (st1 == idle)
+    pos[waits] = xy1[waits]
+    state[waits] = idle
 
 
 def tracks_from_trips(trips: pd.DataFrame, ticks: np.ndarray, layout: FloorLayout) -> VehicleTracks:

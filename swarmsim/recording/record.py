@@ -138,8 +138,16 @@ def record_run(
         plan.u_c, plan.u_a = route_arrays(frame, steps, factory.n_routes)
     ticks = sample_ticks(steps, sps)
     if positions_frame is not None and len(positions_frame):
+        trips = (
+            check_frame(trips_frame, "trips", TRIP_COLUMNS)
+            if trips_frame is not None and len(trips_frame)
+            else None
+        )
         plan.tracks = tracks_from_positions(
-            check_frame(positions_frame, "positions", POSITION_COLUMNS), ticks
+            check_frame(positions_frame, "positions", POSITION_COLUMNS),
+            ticks,
+            trips=trips,
+            layout=plan.layout,
         )
     elif trips_frame is not None and len(trips_frame):
         plan.tracks = tracks_from_trips(
