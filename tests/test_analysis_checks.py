@@ -180,6 +180,10 @@ def test_counterexamples_are_reported_violated_with_a_state(capsys, file, violat
         assert checks[name]["violating_state"], name
         if name.startswith(("prop", "plant")):
             assert checks[name]["violating_state"]["drift"] > 0
+        if name in ("prop9.adversarial", "plant9.adversarial"):
+            # A reachable state: every actuator output in the history is -1, 0 or +1.
+            hist = [v for k, v in checks[name]["violating_state"].items() if k.startswith("a[t-")]
+            assert hist and set(hist) <= {-1.0, 0.0, 1.0}
     if extra_only:
         assert rep["extra_verdict"] == VIOLATED and rep["certified_by"] == []
         assert (

@@ -339,7 +339,8 @@ def _result(
             name,
             prop,
             HOLDS,
-            f"max drift {worst:.4g} <= 0 over {states.shape[0]} {what}; {storage}",
+            f"max drift {worst:.4g} <= 0 (to rounding, {tol:.1g}) over {states.shape[0]} {what}; "
+            f"{storage}",
             -worst,
             "(units of material)^2",
             cert,
@@ -408,5 +409,17 @@ def drift_checks(
             "evaluations": nfev,
             "method": "Powell (scipy.optimize)",
         }
+        if plant is not None and key in ("prop9", "plant9"):
+            # The search relaxes the actuator history to [-1, 1]; a violation is reported at a
+            # reachable state (history rounded to {-1, 0, 1}) whenever one of those violates.
+            n2 = scenario.factory.n_buffers
+            rounded = found.copy()
+            rounded[:, n2:] = np.round(rounded[:, n2:])
+            d_round = prob.drift(rounded)
+            if (d_round > DRIFT_TOL * (1.0 + prob.value(rounded))).any():
+                found, vals = rounded, d_round
+                extra["history"] = "rounded to {-1, 0, 1} (reachable actuator outputs)"
+            else:
+                extra["history"] = "relaxed to [-1, 1]"
         out.append(_result(prob, "adversarial", found, vals, extra, scenario))
     return out
