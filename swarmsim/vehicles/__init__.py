@@ -7,7 +7,7 @@ dispatches, full buffers, real reverse trips, breakdowns). See ``docs/vehicles.m
 Modules: :mod:`~swarmsim.vehicles.config` (the ``[vehicles]`` table),
 :mod:`~swarmsim.vehicles.floor` (clock, PP and route processes),
 :mod:`~swarmsim.vehicles.aggregate_mode`, :mod:`~swarmsim.vehicles.physical` (the two
-modes), :mod:`~swarmsim.vehicles.transit` (trip times), :mod:`~swarmsim.vehicles.guidance`
+modes), :mod:`~swarmsim.vehicles.fleet` (the physical floor's fleet policy), :mod:`~swarmsim.vehicles.transit` (trip times), :mod:`~swarmsim.vehicles.guidance`
 (scalar controller and compensator), :mod:`~swarmsim.vehicles.simulate` (replicates,
 workers), :mod:`~swarmsim.vehicles.result` (tables, summary),
 :mod:`~swarmsim.vehicles.bench` (benchmarks).

@@ -14,18 +14,9 @@
   (no vehicle)*. A served ``+1`` carries a unit ``O^s -> I^d``; a ``-1`` is a real reverse trip
   ``I^d -> O^s``. A vehicle that finds its drop buffer full waits there (``blocked``) until
   production makes room.
-* **Fleet policy** (where an idle vehicle waits; docs/vehicles.md has the rule with
-  measured figures): the demand of PP ``k`` is ``D_k = sum of u_c > 0 over k's outbound
-  routes + sum of -u_c > 0 over its inbound routes`` (the expected pick-ups per step at
-  ``k``); its *target* is ``D_k (1 + L_k)`` vehicles parked there or driving there empty,
-  ``L_k`` the longest transit of ``k``'s routes (Little's law: the pick-ups expected while a
-  vehicle called now drives there); its *reserve* is ``min(1 + L_k, V // N)``. A vehicle that
-  has dropped at ``k`` parks there while ``k`` is below target, else drives empty to the
-  neighbour furthest below target, else parks. After every step's dispatches, each PP more
-  than ``CALL_THRESHOLD`` below target calls vehicles from the nearest PPs (at most
-  ``CALL_RADIUS`` routes away) that stay at or above target without them; then each PP more
-  than ``CALL_THRESHOLD`` below its reserve calls vehicles from PPs without demand that stay
-  at or above their reserve. Empty trips take the route's transit time.
+* **Fleet policy** (where an idle vehicle waits, whom a vehicle that has dropped serves
+  next, when vehicles are called elsewhere): :mod:`~swarmsim.vehicles.fleet`. Empty trips
+  take the route's transit time.
 * **Breakdowns** (optional): failures in calendar time, exponential with mean ``mtbf`` steps;
   repairs exponential with mean ``mttr``. A vehicle that fails en route stops where it is
   (its load stays on board) and resumes after repair; one waiting at a full buffer fails
@@ -41,6 +32,7 @@ from collections import deque
 from functools import partial
 
 from swarmsim.vehicles.buffer import Buffer
+from swarmsim.vehicles.fleet import MOVE, FleetPolicy
 from swarmsim.vehicles.floor import (
     BLOCKED,
     BROKEN,
@@ -59,17 +51,7 @@ __all__ = ["PhysicalFloor"]
 #: (``simpy.Container`` rejects amounts <= 0).
 EPS = 1e-15
 BLOCK = 1024
-#: Shortfalls below this (vehicles) count as none: the demand is updated incrementally and
-#: carries rounding.
-DEMAND_EPS = 1e-9
-#: A PP calls vehicles only when it falls short by more than this (vehicles), and a donor
-#: gives one only when it stays a whole vehicle above its own need: the dead band keeps
-#: vehicles from shuttling back and forth as the guidance, and so the targets, drift.
-CALL_THRESHOLD = 0.5
-#: How many routes away a PP that falls short looks for spare vehicles.
-CALL_RADIUS = 3
 _BREAK = object()
-_MOVE = object()
 
 
 class _Draws:
@@ -147,7 +129,7 @@ class _Vehicle(VehicleBase):
                 yield from self._repair(x, y, 0)
                 fl.park(self, self.at)
                 continue
-            if order[0] is _MOVE:  # called by a PP that falls short
+            if order[0] is MOVE:  # called by a PP that falls short
                 yield from self._relocate(self.at, order[1])
                 continue
             e, _a, dur, row, origin, dest, drop_row = order
@@ -226,7 +208,7 @@ class _Vehicle(VehicleBase):
         fl.park(self, k)
 
 
-class PhysicalFloor(Floor):
+class PhysicalFloor(FleetPolicy, Floor):
     """See the module docstring."""
 
     def start_fleet(self) -> None:
@@ -243,19 +225,6 @@ class PhysicalFloor(Floor):
             self.draw_fail = _Draws(self.rng["breakdown"], cfg.breakdowns.mtbf)
             self.draw_repair = _Draws(self.rng["breakdown"], cfg.breakdowns.mttr)
         self.pools: list[deque] = [deque() for _ in range(self.n)]
-        self.incoming = [0] * self.n  # vehicles driving empty toward each PP
-        # Neighbours of each PP: (other PP, route joining them), the route's own order.
-        self.neighbours: list[list[tuple[int, int]]] = [[] for _ in range(self.n)]
-        for e, (s, d) in enumerate(zip(self.src, self.dst, strict=True)):
-            self.neighbours[s].append((d, e))
-            self.neighbours[d].append((s, e))
-        self.callers = [self._caller_paths(k) for k in range(self.n)]
-        longest = self.transit_sizes()
-        self.lead = [
-            1.0
-            + max((float(longest[e]) for e in self.out_routes[k] + self.in_routes[k]), default=0.0)
-            for k in range(self.n)
-        ]
         self.shortfall = {"outflow": 0.0, "inflow": 0.0, "disturbance": 0.0}
         fleet = (
             cfg.fleet
@@ -268,13 +237,7 @@ class PhysicalFloor(Floor):
             v = _Vehicle(self, vid, home)
             self.vehicles.append(v)
             self.park(v, home)
-        # Idle vehicles spread out while the fleet has room for it, so that a PP whose guidance
-        # wakes up finds a vehicle: up to 1 + L_k per PP (one pick-up per step until a called
-        # vehicle arrives), at most an equal share of the fleet.
-        share = fleet // self.n
-        self.reserve = [min(lead, share) for lead in self.lead]
-        # Started after the route processes, so it runs after each step's dispatches.
-        env.process(self._rebalance())
+        self.start_policy(fleet)
 
     def transit_sizes(self):
         """Per route, the largest transit (steps) for the automatic fleet size."""
@@ -355,83 +318,6 @@ class PhysicalFloor(Floor):
         v.token += 1
         self.pools[v.at].remove(v)
         v.wake.succeed(_BREAK)
-
-    def unmet(self, k: int) -> float:
-        """Shortfall of PP ``k``: its target ``D_k (1 + L_k)`` (:attr:`Floor.demand`,
-        :attr:`lead`) minus the vehicles parked there or driving there empty."""
-        return self.demand[k] * self.lead[k] - len(self.pools[k]) - self.incoming[k]
-
-    def next_stop(self, k: int) -> tuple[int, int] | None:
-        """Where a vehicle that just dropped at PP ``k`` goes: None to park at ``k`` (it falls
-        short, or no neighbour does), else ``(j, route)``: the neighbour with the largest
-        shortfall."""
-        if self.unmet(k) > DEMAND_EPS:
-            return None
-        best, best_gap = None, DEMAND_EPS
-        for j, e in self.neighbours[k]:
-            gap = self.unmet(j)
-            if gap > best_gap:
-                best, best_gap = (j, e), gap
-        if best is not None:
-            self.incoming[best[0]] += 1
-        return best
-
-    def reserve_short(self, k: int) -> float:
-        """Vehicles PP ``k`` lacks to hold its reserve (:attr:`reserve`)."""
-        return self.reserve[k] - len(self.pools[k]) - self.incoming[k]
-
-    def _idle_spare(self, j: int) -> float:
-        """Shortfall-like test for reserve donors: a PP with demand gives none (``+inf``),
-        one without gives what it holds above its reserve."""
-        return math.inf if self.demand[j] > DEMAND_EPS else self.reserve_short(j)
-
-    def _rebalance(self):
-        """After each step's dispatches: every PP that falls short calls spare vehicles
-        (parked where their PP is a whole vehicle above target) from the nearest PPs; then
-        every PP below its reserve calls vehicles from PPs without demand that hold a whole
-        vehicle above their reserve. Demand comes first, and reserves never draw on a PP with
-        demand, so vehicles do not shuttle between the two passes."""
-        unmet, reserve_short, idle_spare = self.unmet, self.reserve_short, self._idle_spare
-        n = self.n
-        while True:
-            yield self.control_evt
-            for k in range(n):
-                if unmet(k) > CALL_THRESHOLD:
-                    self._call(k, unmet, unmet)
-            for k in range(n):
-                if reserve_short(k) > CALL_THRESHOLD:
-                    self._call(k, reserve_short, idle_spare)
-
-    def _call(self, k: int, short, donor_short) -> None:
-        """Call vehicles to PP ``k`` from the nearest PPs ``j`` with ``donor_short(j) <= -1``
-        (a whole vehicle to spare), until ``short(k)`` is met."""
-        pools = self.pools
-        for j, path in self.callers[k]:
-            pool = pools[j]
-            while pool and donor_short(j) <= DEMAND_EPS - 1.0:
-                v = pool.pop()
-                v.token += 1
-                self.incoming[k] += 1
-                v.wake.succeed((_MOVE, path))
-                if short(k) <= DEMAND_EPS:
-                    return
-
-    def _caller_paths(self, k: int) -> list[tuple[int, tuple[tuple[int, int], ...]]]:
-        """PPs within :data:`CALL_RADIUS` routes of ``k`` (either direction), nearest first,
-        each with its path of ``(next PP, route)`` hops toward ``k`` (breadth-first)."""
-        paths: dict[int, tuple[tuple[int, int], ...]] = {k: ()}
-        frontier = [k]
-        out = []
-        for _ in range(CALL_RADIUS):
-            nxt = []
-            for p in frontier:
-                for j, e in self.neighbours[p]:
-                    if j not in paths:
-                        paths[j] = ((p, e), *paths[p])
-                        out.append((j, paths[j]))
-                        nxt.append(j)
-            frontier = nxt
-        return out
 
     def dispatch(self, e: int, a: int) -> None:
         s, d = self.src[e], self.dst[e]

@@ -1,0 +1,169 @@
+"""The fleet policy of the physical floor: where an idle vehicle waits.
+
+The demand of PP ``k`` is ``D_k = sum of u_c > 0 over k's outbound routes + sum of -u_c > 0
+over its inbound routes`` (:attr:`Floor.demand`, the expected pick-ups per step at ``k``),
+smoothed over steps (:data:`SMOOTHING`). Its *target* is ``D_k (1 + L_k)`` vehicles parked
+there or driving there empty, ``L_k`` the shortest transit of ``k``'s routes (Little's law:
+the pick-ups expected while the nearest called vehicle drives there); its *reserve* is
+``min(1 + L_k, V // N)``.
+
+1. A vehicle that has dropped at ``k`` parks there while ``k`` is below target, else drives
+   empty to the neighbour furthest below target, else parks (:meth:`FleetPolicy.next_stop`).
+2. After every step's dispatches, each PP more than :data:`CALL_THRESHOLD` below target
+   calls vehicles from the nearest PPs (at most :data:`DEMAND_RADIUS` routes away) that stay
+   at or above target without them.
+3. Then each PP more than :data:`CALL_THRESHOLD` below its reserve or target calls vehicles
+   from PPs without demand (at most :data:`CALL_RADIUS` routes away) that stay at or above
+   their reserve.
+
+docs/vehicles.md gives the reasons and measured figures. The mixin expects the physical
+floor's ``pools`` (idle vehicles per PP, FIFO), the vehicles' ``wake`` events and ``token``
+counters, and ``transit_sizes()``; it keeps ``incoming`` (vehicles driving empty toward
+each PP) up to date with the vehicles, which decrement it on arrival.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+__all__ = ["CALL_RADIUS", "CALL_THRESHOLD", "DEMAND_RADIUS", "MOVE", "SMOOTHING", "FleetPolicy"]
+
+#: Shortfalls below this (vehicles) count as none: the demand is updated incrementally and
+#: carries rounding.
+DEMAND_EPS = 1e-9
+#: A PP calls vehicles only when it falls short by more than this (vehicles), and a donor
+#: gives one only when it stays a whole vehicle above its own need: the dead band keeps
+#: vehicles from shuttling back and forth as the guidance, and so the targets, drift.
+CALL_THRESHOLD = 0.5
+#: How many routes away a PP below its reserve looks for idle vehicles.
+CALL_RADIUS = 3
+#: How many routes away a PP below its *target* looks (a vehicle called from further away
+#: arrives after most demand bursts are over).
+DEMAND_RADIUS = 2
+#: Weight of the latest guidance in the smoothed demand (exponential average per step):
+#: a route whose guidance flips sign every step asks for half a vehicle at each end instead
+#: of a whole one at each end in turn.
+SMOOTHING = 0.5
+#: The order a called vehicle receives: ``(MOVE, path)``.
+MOVE = object()
+
+
+class FleetPolicy:
+    """Targets, reserves and calls of the physical floor (a mixin of ``PhysicalFloor``)."""
+
+    def start_policy(self, fleet: int) -> None:
+        """Set up the policy for ``fleet`` vehicles and start its per-step process."""
+        self.incoming = [0] * self.n  # vehicles driving empty toward each PP
+        # Neighbours of each PP: (other PP, route joining them), the route's own order.
+        self.neighbours: list[list[tuple[int, int]]] = [[] for _ in range(self.n)]
+        for e, (s, d) in enumerate(zip(self.src, self.dst, strict=True)):
+            self.neighbours[s].append((d, e))
+            self.neighbours[d].append((s, e))
+        self.callers = [self._caller_paths(k) for k in range(self.n)]
+        longest = self.transit_sizes()
+        # 1 + L_k: L_k the shortest transit of k's routes, the time the nearest called vehicle
+        # needs to arrive.
+        self.lead = [
+            1.0
+            + min((float(longest[e]) for e in self.out_routes[k] + self.in_routes[k]), default=0.0)
+            for k in range(self.n)
+        ]
+        self.dbar = [0.0] * self.n  # smoothed demand per PP (expected pick-ups per step)
+        # Idle vehicles spread out while the fleet has room for it, so that a PP whose guidance
+        # wakes up finds a vehicle: up to 1 + L_k per PP (one pick-up per step until a called
+        # vehicle arrives), at most an equal share of the fleet.
+        share = fleet // self.n
+        self.reserve = [min(lead, share) for lead in self.lead]
+        # Started after the route processes, so it runs after each step's dispatches.
+        self.env.process(self._rebalance())
+
+    def unmet(self, k: int) -> float:
+        """Shortfall of PP ``k`` (vehicles): its target ``D_k (1 + L_k)`` (smoothed demand
+        :attr:`dbar`, :attr:`lead`) minus the vehicles parked there or driving there empty."""
+        return self.dbar[k] * self.lead[k] - len(self.pools[k]) - self.incoming[k]
+
+    def next_stop(self, k: int) -> tuple[int, int] | None:
+        """Where a vehicle that just dropped at PP ``k`` goes: None to park at ``k`` (it falls
+        short, or no neighbour does), else ``(j, route)``: the neighbour with the largest
+        shortfall."""
+        if self.unmet(k) > DEMAND_EPS:
+            return None
+        best, best_gap = None, DEMAND_EPS
+        for j, e in self.neighbours[k]:
+            gap = self.unmet(j)
+            if gap > best_gap:
+                best, best_gap = (j, e), gap
+        if best is not None:
+            self.incoming[best[0]] += 1
+        return best
+
+    def reserve_short(self, k: int) -> float:
+        """Vehicles PP ``k`` lacks to hold its reserve (:attr:`reserve`) or its target,
+        whichever is larger."""
+        return max(self.reserve[k] - len(self.pools[k]) - self.incoming[k], self.unmet(k))
+
+    def _idle_spare(self, j: int) -> float:
+        """Shortfall-like test for the second pass's donors: a PP with demand gives none
+        (``+inf``), one without gives what it holds above its reserve."""
+        return math.inf if self.dbar[j] > DEMAND_EPS else self.reserve_short(j)
+
+    def _rebalance(self):
+        """After each step's dispatches: smooth the demand; every PP below target calls
+        vehicles from the nearest PPs (at most :data:`DEMAND_RADIUS` routes away) that stay
+        at or above target without them; then every PP below its reserve or its target calls
+        vehicles from PPs without demand (at most :data:`CALL_RADIUS` routes away) that stay
+        at or above their reserve. Reserves never draw on a PP with demand, so vehicles do
+        not shuttle between the two passes."""
+        unmet, reserve_short, idle_spare = self.unmet, self.reserve_short, self._idle_spare
+        n = self.n
+        while True:
+            yield self.control_evt
+            dbar, demand = self.dbar, self.demand
+            for k in range(n):
+                dbar[k] += SMOOTHING * (demand[k] - dbar[k])
+            for k in range(n):
+                if unmet(k) > CALL_THRESHOLD:
+                    self._call(k, unmet, unmet, DEMAND_RADIUS)
+            for k in range(n):
+                if reserve_short(k) > CALL_THRESHOLD:
+                    self._call(k, reserve_short, idle_spare, CALL_RADIUS)
+
+    def _call(
+        self,
+        k: int,
+        short: Callable[[int], float],
+        donor_short: Callable[[int], float],
+        radius: int,
+    ) -> None:
+        """Call vehicles to PP ``k`` from the nearest PPs ``j`` with ``donor_short(j) <= -1``
+        (a whole vehicle to spare), until ``short(k)`` is met."""
+        pools = self.pools
+        for j, path in self.callers[k]:
+            if len(path) > radius:
+                return
+            pool = pools[j]
+            while pool and donor_short(j) <= DEMAND_EPS - 1.0:
+                v = pool.pop()
+                v.token += 1
+                self.incoming[k] += 1
+                v.wake.succeed((MOVE, path))
+                if short(k) <= DEMAND_EPS:
+                    return
+
+    def _caller_paths(self, k: int) -> list[tuple[int, tuple[tuple[int, int], ...]]]:
+        """PPs within :data:`CALL_RADIUS` routes of ``k`` (either direction), nearest first,
+        each with its path of ``(next PP, route)`` hops toward ``k`` (breadth-first)."""
+        paths: dict[int, tuple[tuple[int, int], ...]] = {k: ()}
+        frontier = [k]
+        out = []
+        for _ in range(CALL_RADIUS):
+            nxt = []
+            for p in frontier:
+                for j, e in self.neighbours[p]:
+                    if j not in paths:
+                        paths[j] = ((p, e), *paths[p])
+                        out.append((j, paths[j]))
+                        nxt.append(j)
+            frontier = nxt
+        return out
