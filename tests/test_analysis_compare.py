@@ -124,3 +124,5 @@ def test_cli_compare_writes_outputs(tmp_path, capsys):
     assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
     assert "vehicle level (aggregate)" in capsys.readouterr().out
     assert main(["compare", "paper/case-1", "--ks-steps", "a,b", "--out", str(out)]) == 2
+    assert main(["compare", "paper/case-1", "--ks-steps", "50,999", "--out", str(out)]) == 2
+    assert "step 999 is beyond the run" in capsys.readouterr().err

@@ -99,10 +99,16 @@ def run(args: argparse.Namespace) -> int:
         raise SwarmsimError(f"--tolerance = {args.tolerance}: must be > 0 units of material")
     if args.replicates < 2 or args.sweep_replicates < 2:
         raise SwarmsimError(
-            "--replicates and --sweep-replicates must be >= 2 (two-sample tests need two)"
+            f"--replicates = {args.replicates}, --sweep-replicates = {args.sweep_replicates}: "
+            "both must be >= 2 (two-sample tests need two)"
         )
     ks_steps = _steps(args.ks_steps)
     scenario = load(args.scenario)
+    if max(ks_steps) > scenario.steps:
+        raise SwarmsimError(
+            f"--ks-steps = {args.ks_steps!r}: step {max(ks_steps)} is beyond the run "
+            f"({scenario.name} has steps 0..{scenario.steps})"
+        )
     cfg = VehicleConfig.from_table(
         scenario.vehicles, source=scenario.source, factory=scenario.factory
     )
