@@ -375,9 +375,12 @@ def test_replicate_streams_follow_the_spawn_tree():
 
 
 @pytest.mark.parametrize("backend", ["compiled", "numpy"])
-def test_progress_moves_during_a_run_and_adds_up(backend):
+def test_progress_moves_during_a_run_and_adds_up(backend, monkeypatch):
     """The progress bar of `swarmsim run` is fed replicate-steps as they are done: several
-    updates in a run that fits one block of draws, adding up to R * T."""
+    updates in a long run that fits one block of draws, adding up to R * T."""
+    import swarmsim.aggregate.compiled as compiled
+
+    monkeypatch.setattr(compiled, "WORK_PER_UPDATE", 1)  # this small run counts as long
     sc = scenario("procedure2", 3, steps=120)
     calls: list[int] = []
     res = simulate_aggregate(sc, replicates=5, backend=backend, progress=calls.append)

@@ -3,14 +3,21 @@ step loop of :mod:`swarmsim.aggregate.kernel` over all replicates (both cores)."
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from swarmsim.aggregate.plan import draw_block
 
 __all__ = ["PROGRESS_UPDATES", "simulate_compiled"]
 
-#: A run with a progress callback reports about this many times.
-PROGRESS_UPDATES = 50
+#: A long run with a progress callback reports up to this many times, once per at least
+#: WORK_PER_UPDATE buffer-steps. Each report ends a parallel region, which costs a few ms on
+#: a loaded machine, so short runs (a fraction of a second) report once, at the end.
+PROGRESS_UPDATES = 20
+WORK_PER_UPDATE = 5_000_000
+#: Blocks of replicates per thread in the kernel's parallel loop (each allocates its scratch
+#: arrays once).
+CHUNKS_PER_THREAD = 4
 
 
 def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
@@ -58,6 +65,7 @@ def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
     ]
     theta_max = float(kern.theta_max or 1.0)
     block = draw_block(steps, m, r)
+    chunks = CHUNKS_PER_THREAD * numba.get_num_threads()
     uni = np.empty((r, block, m), dtype=np.float32)
     dly = (
         np.empty((r, block, m), dtype=np.int64)
@@ -70,9 +78,12 @@ def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
             st["actuator"].random(dtype=np.float32, out=uni[j, :nb])
             if kern.trip_delays:
                 dly[j, :nb] = st["delay"].integers(kern.low, kern.high + 1, size=(nb, m))
-        # With a progress bar, the block of draws is stepped through in slices so that the
-        # bar moves during a run that fits one block (the common case).
-        step = nb if progress is None else max(1, -(-steps // PROGRESS_UPDATES))
+        # With a progress bar, a long run's block of draws is stepped through in slices so
+        # that the bar moves during a run that fits one block (the common case).
+        step = nb
+        if progress is not None:
+            slices = min(PROGRESS_UPDATES, max(1, r * 2 * n * steps // WORK_PER_UPDATE))
+            step = max(1, -(-steps // slices))
         for b0 in range(0, nb, step):
             b1 = min(nb, b0 + step)
             kmod.run_block(
@@ -80,7 +91,7 @@ def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
                 kern.src, kern.dst, kern.delays, kern.trip_delays, f.h, kern.gain[:, 0],
                 kern.delta[:, 0], kern.dead_zone, norm_kind, theta_max, kern.flow_in[:, 0],
                 kern.flow_out[:, 0], dist_row, dist_i, dist_o, kern.compensated, coef, dn,
-                levels, transit_out, detail_row, u_c, u_a,
+                levels, transit_out, detail_row, u_c, u_a, chunks,
             )  # fmt: skip
             if progress is not None:
                 progress((b1 - b0) * r)
