@@ -105,6 +105,9 @@ def test_paper_case_matches_table_1(case):
     else:
         assert d.verdict == "stable"
         assert (d.delta > 0).all()
+    # The verdict is for the design's model: the plant's delays are those it assumes only in
+    # case 1 (no delay, no compensator) and case 2-3 (d_n = d = 5).
+    assert (d.delay_mismatches() == []) == (case in ("case-1", "case-2-3"))
 
 
 def test_case_3_delays_are_drawn_once_and_shared():
