@@ -155,8 +155,17 @@ def run_cli(capsys, *args):
 @pytest.mark.parametrize(
     ("file", "violated"),
     [
-        ("procedure1-half-delta", ["network", "prop6.random", "prop7.random", "prop7.adversarial"]),
-        ("procedure2-half-delta", ["network", "prop9.random", "prop9.adversarial"]),
+        (
+            "procedure1-half-delta",
+            [
+                "network",
+                *(f"prop{p}.{k}" for p in (6, 7) for k in ("visited", "random", "adversarial")),
+            ],
+        ),
+        (
+            "procedure2-half-delta",
+            ["network", "prop9.visited", "prop9.random", "prop9.adversarial"],
+        ),
         (
             "procedure2-nominal-below-true",
             ["plant9.visited", "plant9.random", "plant9.adversarial"],

@@ -341,7 +341,7 @@ def _result(
             HOLDS,
             f"max drift {worst:.4g} <= 0 (to rounding, {tol:.1g}) over {states.shape[0]} {what}; "
             f"{storage}",
-            -worst,
+            0.0 - worst,  # not -0.0
             "(units of material)^2",
             cert,
             None,
@@ -355,7 +355,7 @@ def _result(
         prop,
         VIOLATED,
         f"drift {worst:+.4g} > 0 at {cert['positive']} of {states.shape[0]} {what}; {storage}",
-        -worst,
+        0.0 - worst,
         "(units of material)^2",
         cert,
         state,
