@@ -7,7 +7,9 @@ variance with the Brown-Forsythe test (Levene, median-centred). Each scenario is
 of ``2N x 3 x 2`` tests with a Bonferroni family-wise false-alarm rate of 1 %.
 
 The same machinery must notice a semantic slip: with every transit one step longer
-(the documented test hook ``_delay_offset``) it rejects.
+(the documented test hook ``_delay_offset``) it rejects, and so it does when the -1 is
+handled physically (the unit taken out of ``I^d`` at dispatch and put into ``O^s`` on
+arrival, patched in below) instead of as the virtual action of (34).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from swarmsim.aggregate import simulate_aggregate
 from swarmsim.scenario.loader import load_scenario
 from swarmsim.scenario.model import TransportSpec
 from swarmsim.vehicles import simulate_vehicles
+from swarmsim.vehicles.aggregate_mode import AggregateFloor
 
 #: Family-wise false-alarm rate per scenario (Bonferroni over its tests).
 FAMILY_ALPHA = 0.01
@@ -112,3 +115,36 @@ def test_equivalence_with_per_trip_delays():
 def test_equivalence_fails_with_a_delay_one_step_off(name):
     n_bad, p_min, _ = rejected(load_scenario(name), SLOW_REPLICATES, _delay_offset=1)
     assert n_bad > 0, f"{name}: a delay one step off went unnoticed (smallest p = {p_min:.3g})"
+
+
+def _physical_minus_one(monkeypatch) -> None:
+    """Patch aggregate mode so that a -1 is a real reverse trip: one unit leaves ``I^d`` at
+    dispatch and enters ``O^s`` ``d`` steps later (the wrong semantics for the aggregate
+    model, whose -1 credits ``O^s`` at once and debits ``I^d`` after ``d`` steps)."""
+    plain = AggregateFloor.dispatch
+
+    def dispatch(self, e: int, a: int) -> None:
+        if a > 0:
+            plain(self, e, a)
+            return
+        o_row, i_row = 2 * self.src[e] + 1, 2 * self.dst[e]
+        self.lev[i_row] -= 1.0
+        self.carried += 1.0
+        self.net_dispatched(e, a)
+
+        def arrive(_event) -> None:
+            self.lev[o_row] += 1.0
+            self.carried -= 1.0
+
+        self.env.timeout(self.transit.trip(e)).callbacks.append(arrive)
+
+    monkeypatch.setattr(AggregateFloor, "dispatch", dispatch)
+
+
+def test_fast_equivalence_fails_with_the_minus_one_handled_physically(monkeypatch):
+    _physical_minus_one(monkeypatch)
+    sc = load_scenario("paper/case-2-2")
+    veh = simulate_vehicles(sc, replicates=4, seed=1, steps=60)
+    assert np.abs(veh.ledger_error()).max() <= 1e-9  # the patch keeps every unit
+    n_bad, p_min, n = rejected(sc, 120, steps=(50, 150))
+    assert n_bad > 0, f"a physical -1 went unnoticed (smallest p = {p_min:.3g} of {n})"
