@@ -5,9 +5,12 @@ Modules:
 
 * :mod:`analysis.metrics` — metrics of trajectories (spread, distance to consensus, fluctuation,
   settling and recovery steps, negative stock, mass balance) on tidy frames or level arrays;
-* :mod:`analysis.stats` — ensemble means with 95% confidence intervals, SMD;
+* :mod:`analysis.stats` — ensemble means with 95% confidence intervals (re-levelled for
+  multiple testing), SMD;
 * :mod:`analysis.checks` — checks of Props. 4-9 as result objects (``swarmsim check``);
 * :mod:`analysis.compare` — vehicle level vs aggregate model (``swarmsim compare``);
+* :mod:`analysis.sweep` — where the aggregate model stops predicting a physical floor
+  (``swarmsim compare`` in physical mode);
 * :mod:`analysis.claims`, :mod:`analysis.paper` — the paper's Section V with ensembles
   (``swarmsim paper``).
 """
