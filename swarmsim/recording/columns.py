@@ -21,16 +21,25 @@ __all__ = ["send_scalar_series"]
 _NS_PER_S = 1_000_000_000
 
 
-def _field(entity: str, descriptor: rr.ComponentDescriptor, value_type: pa.DataType) -> pa.Field:
-    """A component column of ``entity`` described as rerun itself describes it."""
-    meta = {
+def _fields(
+    entities: Sequence[str], descriptor: rr.ComponentDescriptor, value_type: pa.DataType
+) -> list[pa.Field]:
+    """A component column per entity, described as rerun itself describes the component."""
+    common = {
         b"rerun:kind": b"data",
-        b"rerun:entity_path": entity.encode(),
         b"rerun:archetype": str(descriptor.archetype).encode(),
         b"rerun:component": str(descriptor.component).encode(),
         b"rerun:component_type": str(descriptor.component_type).encode(),
     }
-    return pa.field(f"{entity}:{descriptor.component}", pa.list_(value_type), metadata=meta)
+    kind = pa.list_(value_type)
+    return [
+        pa.field(
+            f"{e}:{descriptor.component}",
+            kind,
+            metadata={**common, b"rerun:entity_path": e.encode()},
+        )
+        for e in entities
+    ]
 
 
 def send_scalar_series(
@@ -56,24 +65,22 @@ def send_scalar_series(
             f"values {values.shape}, step {step.shape}: need K entities and names for (S, K) "
             "values and S steps"
         )
-    scalars = rr.Scalars.descriptor_scalars()
-    label = rr.SeriesLines.descriptor_names()
     # One value per row: every series shares the offsets 0, 1, ..., S.
     offsets = pa.array(np.arange(n_rows + 1, dtype=np.int32))
     sim_ns = np.rint(step * (step_seconds * _NS_PER_S)).astype(np.int64)
     fields = [pa.field("step", pa.int64()), pa.field("sim_time", pa.duration("ns"))]
+    fields += _fields(entities, rr.Scalars.descriptor_scalars(), pa.float64())
     arrays = [pa.array(step), pa.array(sim_ns, type=pa.duration("ns"))]
-    cols = np.ascontiguousarray(values.T)
-    for entity, column in zip(entities, cols, strict=True):
-        fields.append(_field(entity, scalars, pa.float64()))
-        arrays.append(pa.ListArray.from_arrays(offsets, pa.array(column)))
+    arrays += [
+        pa.ListArray.from_arrays(offsets, pa.array(c)) for c in np.ascontiguousarray(values.T)
+    ]
     rec.send_record_batch(
         pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields)), index=["step", "sim_time"]
     )
     rec.send_record_batch(
         pa.RecordBatch.from_arrays(
             [pa.array([[str(n)]], type=pa.list_(pa.string())) for n in names],
-            schema=pa.schema([_field(e, label, pa.string()) for e in entities]),
+            schema=pa.schema(_fields(entities, rr.SeriesLines.descriptor_names(), pa.string())),
         ),
         index=None,
     )
