@@ -99,3 +99,41 @@ def test_physical_mode_ledger(name, table):
     assert (res.levels <= cap + LEDGER_TOL).all()
     assert np.array_equal(res.in_transit, np.round(res.in_transit))
     assert (res.in_transit >= 0).all() and (res.in_transit <= s["fleet"]).all()
+
+
+def units_on_vehicles_from_trips(res) -> np.ndarray:
+    """``(R, T+1)`` units on vehicles at each recorded step, rebuilt from ``trips`` alone: a
+    loaded trip carries +1 and a virtual one -1 from its departure until its arrival (NaN:
+    still under way at the end). States are recorded at whole steps, dispatches and drops
+    happen at ``t + 1/8`` or later, so no trip starts or ends exactly at a record."""
+    out = np.zeros((res.replicates, res.steps + 1))
+    t = np.arange(res.steps + 1)
+    trips = res.trips()
+    for row in trips[trips["kind"].isin(["loaded", "virtual"])].itertuples():
+        sign = 1.0 if row.kind == "loaded" else -1.0
+        arrive = np.inf if np.isnan(row.arrive) else row.arrive
+        out[row.replicate] += sign * ((t > row.depart) & (t < arrive))
+    return out
+
+
+@pytest.mark.parametrize(
+    "name, table",
+    [
+        ("paper/case-2-3", {}),
+        ("paper/case-3-3", {}),
+        ("examples/custom-graph", PHYSICAL[1]),
+        ("examples/custom-graph", PHYSICAL[3]),
+        ("paper/case-2-3", PHYSICAL[2]),
+    ],
+)
+def test_units_on_vehicles_agree_with_the_trips(name, table):
+    # The ledger counts the units on vehicles with the floor's own counter; the trip records
+    # are written separately (departure at dispatch, arrival at the drop, after any wait at
+    # a full buffer or repair): both must tell the same story at every step.
+    sc = load_scenario(name)
+    if table:
+        sc = with_vehicles(sc, **table)
+    res = simulate_vehicles(sc, replicates=2, seed=8, steps=150)
+    rebuilt = units_on_vehicles_from_trips(res)
+    assert np.abs(rebuilt).max() > 0
+    np.testing.assert_array_equal(rebuilt, res.in_transit)
