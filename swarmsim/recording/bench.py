@@ -16,6 +16,7 @@ Each figure is a dict ``name, value, unit, target, ok, note``.
 
 from __future__ import annotations
 
+import resource
 import subprocess
 import sys
 import tempfile
@@ -59,10 +60,13 @@ def bench_scenario_toml(size: int, fleet: int, steps: int, seed: int = 1) -> str
     )
 
 
-def _cli_seconds(args: list[str], repeats: int) -> float:
-    """Fastest wall time (s) of ``python -m swarmsim.cli.main ARGS`` over ``repeats`` runs."""
-    best = float("inf")
+def _cli_seconds(args: list[str], repeats: int) -> tuple[float, float]:
+    """Fastest wall time and fastest CPU time (user + system, s) of ``python -m
+    swarmsim.cli.main ARGS`` over ``repeats`` runs. CPU time is less disturbed by other
+    processes on a shared machine, but counts rerun's encoder threads in full."""
+    wall = cpu = float("inf")
     for _ in range(repeats):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(
             [sys.executable, "-m", "swarmsim.cli.main", *args],
@@ -70,8 +74,11 @@ def _cli_seconds(args: list[str], repeats: int) -> float:
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
         )
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall = min(wall, time.perf_counter() - t0)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        used = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        cpu = min(cpu, used)
+    return wall, cpu
 
 
 def _import_seconds() -> float:
@@ -91,9 +98,11 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
     scenario = tmp / "bench.toml"
     scenario.write_text(bench_scenario_toml(size, fleet, steps))
     base = ["run", str(scenario), "--model", "vehicle", "-q"]
-    plain_s = _cli_seconds([*base, "--out", str(tmp / "plain")], repeats)
+    plain_s, plain_cpu = _cli_seconds([*base, "--out", str(tmp / "plain")], repeats)
     rrd = tmp / "run.rrd"
-    rerun_s = _cli_seconds([*base, "--out", str(tmp / "rec"), "--rerun", str(rrd)], repeats)
+    rerun_s, rerun_cpu = _cli_seconds(
+        [*base, "--out", str(tmp / "rec"), "--rerun", str(rrd)], repeats
+    )
     from swarmsim.recording import record_directory
 
     t0 = time.perf_counter()
@@ -121,6 +130,12 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
             target=f"<= {OVERHEAD_TARGET}",
             ok=bool(ratio <= OVERHEAD_TARGET),
             note="(with --rerun - without) / without: sampling, import, recording, all included",
+        ),
+        bench_row(
+            "recording/vehicle_overhead_ratio_cpu",
+            (rerun_cpu - plain_cpu) / plain_cpu,
+            "x run",
+            note=f"the same in CPU time ({plain_cpu:.2f} s -> {rerun_cpu:.2f} s), not judged",
         ),
         bench_row(
             "recording/vehicle_record_s",
