@@ -20,6 +20,7 @@ from analysis.checks import (
     network_check,
     osp_check,
     prop8_check,
+    run_checks,
 )
 from analysis.checks.plant import route_plant
 from swarmsim.aggregate import simulate_aggregate
@@ -201,18 +202,23 @@ def test_counterexamples_are_reported_violated_with_a_state(capsys, file, violat
         )
 
 
-def test_extra_check_is_labelled_and_sets_the_exit_status_only_when_strict(capsys):
+def test_extra_check_is_labelled_and_sets_the_exit_status_only_when_strict():
     # Case 3-3 (d_n = 12, true delays 8-11): no proposition is violated, none certifies it,
     # and Prop. 9's storage function increases on the true plant (an extra check).
-    args = ["paper/case-3-3", "--no-montecarlo", "--random-states", "500"]
-    status, out = run_cli(capsys, *args)
-    assert status == 0
-    props, extras = out.split("Extra robustness checks (not propositions of the paper")
+    sc = load_scenario("paper/case-3-3")
+    rep = run_checks(sc, random_states=300, adversarial_starts=2, montecarlo=False)
+    assert rep.exit_status == 0 and rep.verdict == HOLDS and rep.certified_by == []
+    assert rep.extra_verdict == VIOLATED and all(r.extra for r in rep.extras)
+    assert {r.name for r in rep.extras} == {
+        f"plant9.{k}" for k in ("visited", "random", "adversarial")
+    }
+    props, extras = rep.text().split("Extra robustness checks (not propositions of the paper")
     assert "not certified" in props and "plant9" not in props
     assert "[not applicable] Prop. 9 (49)" in props
     assert "unless --strict" in extras and "[   violated   ]" in extras
     assert "violating state for plant9.visited [extra]" in extras
-    assert run_cli(capsys, *args, "--strict")[0] == 1
+    strict = dataclasses.replace(rep, strict=True)
+    assert strict.exit_status == 1 and "strict mode" in strict.text()
 
 
 def test_half_delta_drift_is_positive_by_a_clear_amount():

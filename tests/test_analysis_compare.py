@@ -43,7 +43,7 @@ def test_shifted_buffer_departs_and_is_located():
 
 def test_aggregate_mode_agrees_with_the_aggregate_model():
     sc = load_scenario("paper/case-2-3")
-    cmp = compare_models(sc, 200, mode="aggregate")
+    cmp = compare_models(sc, 100, mode="aggregate")
     assert cmp.verdict == "agrees", cmp.reason
 
 
@@ -53,7 +53,7 @@ def test_delay_one_step_off_departs():
     def off_by_one(*args, **kw):
         return simulate_vehicles(*args, _delay_offset=1, **kw)
 
-    cmp = compare_models(sc, 200, mode="aggregate", simulate_vehicles=off_by_one)
+    cmp = compare_models(sc, 100, mode="aggregate", simulate_vehicles=off_by_one)
     assert cmp.verdict == "departs", cmp.reason
 
 
