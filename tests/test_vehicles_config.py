@@ -72,6 +72,7 @@ def test_good_table(factory):
         ({"breakdowns": {"rate": -0.1, "mttr": 3}}, "vehicles.breakdowns.rate", -0.1),
         ({"breakdowns": {"rate": 0, "mttr": 3}}, "vehicles.breakdowns.rate", 0),
         ({"breakdowns": {"mtbf": 0, "mttr": 3}}, "vehicles.breakdowns.mtbf", 0),
+        ({"breakdowns": {"mtbf": 0.5, "mttr": 3}}, "vehicles.breakdowns.mtbf", 0.5),  # rate 2
         ({"breakdowns": {"mtbf": 10, "mttr": -2}}, "vehicles.breakdowns.mttr", -2),
         ({"breakdowns": "often"}, "vehicles.breakdowns", "often"),
         ({"mode": "phisical"}, "vehicles.mode", "phisical"),

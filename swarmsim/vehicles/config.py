@@ -12,7 +12,8 @@ Keys (all optional; defaults in brackets, see ``docs/vehicles.md``)::
                 {model = "route", min = 8, max = 12}        integer range, drawn once per route
                 {model = "trip",  min = 8, max = 12}        integer range, drawn per trip
                 {model = "distance", jitter = 0.1}          layout distance / speed, lognormal jitter
-    breakdowns = false | {mtbf = steps, mttr = steps} | {rate = per step, mttr = steps}   [false]
+    breakdowns = false | {mtbf = steps >= 1, mttr = steps > 0}              [false]
+                 | {rate = failures per step in (0, 1], mttr = steps > 0}
     position_interval = control steps between position samples, > 0          [1.0]
 
 Every error is a :class:`~swarmsim.errors.ScenarioError` naming the file, the dotted key
@@ -357,7 +358,15 @@ class _Validator:
                 "breakdowns", dict(value), "give exactly one of mtbf (steps) or rate (per step)"
             )
         if "mtbf" in value:
-            mtbf = self.positive("breakdowns.mtbf", value["mtbf"], "mean steps between failures")
+            mtbf = value["mtbf"]
+            # At most one failure per vehicle and step on average, as for ``rate``.
+            if not _is_number(mtbf) or not math.isfinite(mtbf) or mtbf < 1:
+                self.fail(
+                    "breakdowns.mtbf",
+                    mtbf,
+                    "a finite number of steps >= 1 (mean steps between failures; rate <= 1)",
+                )
+            mtbf = float(mtbf)
         else:
             rate = value["rate"]
             if not _is_number(rate) or not (0 < rate <= 1):
