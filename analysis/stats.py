@@ -62,6 +62,8 @@ class Estimate:
     def __str__(self) -> str:
         if not np.isfinite(self.mean):
             return f"n/a ({self.missing} of {self.n + self.missing} missing)"
+        if not np.isfinite(self.low):  # one value: no interval
+            return f"{self.mean:.4g} (one value, no interval; {self.missing} missing)"
         s = f"{self.mean:.4g} [{self.low:.4g}, {self.high:.4g}]"
         return s + (f" ({self.missing} missing)" if self.missing else "")
 

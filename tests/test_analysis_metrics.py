@@ -129,3 +129,9 @@ def test_standardized_mean_difference():
     a = np.array([[0.0], [2.0]])
     b = np.array([[2.0], [4.0]])  # pooled sd sqrt(2), difference -2
     np.testing.assert_allclose(standardized_mean_difference(a, b), [-np.sqrt(2)])
+
+
+def test_estimate_text_with_one_value_has_no_nan_interval():
+    e = mean_ci(np.array([144.0, np.nan, np.nan]))
+    assert str(e) == "144 (one value, no interval; 2 missing)"
+    assert str(mean_ci(np.array([np.nan]))) == "n/a (1 of 1 missing)"
