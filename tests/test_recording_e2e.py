@@ -171,6 +171,19 @@ def test_vehicle_level_run_recorded(tmp_path, mode):
     dist = np.min([_seg_distance(xy, p[a], p[b]) for a, b in pairs], axis=0)
     dist = np.minimum(dist, np.min(np.linalg.norm(xy[:, None] - p[None], axis=2), axis=1))
     assert dist.max() <= 1e-4
+    # and on its own route: each point on the segment of the route positions.parquet gives
+    # that vehicle at that tick (route 0, waiting or an empty leg, is checked above only)
+    frame = tabs["positions"].sort_values(["time", "vehicle"])
+    n_veh = frame["vehicle"].nunique()
+    route = frame["route"].to_numpy().reshape(-1, n_veh).ravel()
+    src, dst = sc.factory.route_source, sc.factory.route_dest
+    on = route > 0
+    k = route[on] - 1
+    a, b = p[src[k]], p[dst[k]]
+    ab = b - a
+    s_ = np.clip(np.einsum("ij,ij->i", xy[on] - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+    own = np.linalg.norm(xy[on] - (a + s_[:, None] * ab), axis=1)
+    assert on.mean() > 0.05 and own.max() <= 1e-4  # not vacuous: 14-40% of the samples move
     kinds = set(tabs["events"]["kind"].astype(str))
     ev = table(path, "/events", "TextLog:text") if len(tabs["events"]) else None
     if ev is not None:
