@@ -91,8 +91,10 @@ def record_run(
         units in transit drawn on the floor.
     positions_frame, trips_frame:
         Vehicle level: ``positions.parquet`` / ``trips.parquet`` rows of this replicate.
-        Vehicles are drawn from the positions when given, else from the trips. Lost
-        dispatches in the trips become events unless ``events_frame`` lists them already.
+        Vehicles are drawn from the positions when given (with the trips filling the ticks
+        between position samples coarser than the ticks, see
+        :mod:`swarmsim.recording.motion`), else from the trips. Lost dispatches in the
+        trips become events unless ``events_frame`` lists them already.
     events_frame:
         ``events.parquet`` rows (``time`` in steps, ``kind``, ``text``): the event log.
     storage, spread:
