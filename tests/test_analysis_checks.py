@@ -109,7 +109,7 @@ def test_local_and_prop8_certificates_hold_and_can_fail():
     [
         ("paper/case-2-2", ["prop6", "prop7", "prop9"], "no delay"),
         ("paper/case-2-1", ["prop6", "prop7", "prop9"], "only passive"),
-        ("paper/case-3-3", ["prop6", "prop7", "prop9"], "nominal 12"),
+        ("paper/case-3-3", ["prop6", "prop7", "prop9"], "designed for delay 12"),
         ("paper/case-1", ["prop9"], "Procedure 2"),
     ],
 )
@@ -198,7 +198,7 @@ def test_counterexamples_are_reported_violated_with_a_state(capsys, file, violat
         assert rep["extra_verdict"] == VIOLATED and rep["certified_by"] == []
         assert (
             checks["prop9"]["verdict"] == NOT_APPLICABLE
-            and "nominal 2" in checks["prop9"]["reason"]
+            and "designed for delay 2, plant 5" in checks["prop9"]["reason"]
         )
 
 
@@ -279,7 +279,7 @@ def test_montecarlo_from_the_vehicle_level():
 
 
 def test_pp_without_inbound_routes_is_no_delay_mismatch():
-    # custom-graph: PP 1 has no inbound route (d_n = 0, fine); PP 4's inbound routes take 3 and 1 steps.
+    # custom-graph: PP 1 has no inbound route (fine); PP 4's inbound routes take 3 and 1 steps.
     sc, d = dsg("examples/custom-graph")
     reason = applicability(sc, d)["prop9"]
-    assert "PP 4: nominal 3, true [1, 3]" in reason and "PP 1" not in reason
+    assert "PP 4: designed for delay 3, plant [1, 3]" in reason and "PP 1" not in reason

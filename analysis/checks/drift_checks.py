@@ -73,15 +73,11 @@ def _delay_text(scenario: Scenario) -> str:
 
 def delay_mismatches(scenario: Scenario, design: Design) -> list[str]:
     """PPs whose nominal delay differs from the true delay of their inbound routes (a PP with
-    no inbound route matches when it has no compensator). Empty: Prop. 9's hypothesis holds."""
-    f, t = scenario.factory, scenario.transport
-    out = []
-    for i in range(f.n_pp):
-        true = sorted(set(t.delays[f.route_dest == i].tolist()))
-        d_n = int(design.nominal_delay[i])
-        if true != [d_n] and not (true == [] and d_n == 0):
-            out.append(f"PP {f.pp_label(i)}: nominal {d_n}, true {true}")
-    return out
+    no inbound route matches). Empty: Prop. 9's hypothesis holds. The design's own
+    :meth:`~swarmsim.theory.design.Design.delay_mismatches`, on the scenario's route delays."""
+    if design.route_delays is None:
+        design = dataclasses.replace(design, route_delays=np.asarray(scenario.transport.delays))
+    return design.delay_mismatches()
 
 
 def applicability(scenario: Scenario, design: Design) -> dict[str, str | None]:
