@@ -148,3 +148,23 @@ def test_fast_equivalence_fails_with_the_minus_one_handled_physically(monkeypatc
     assert np.abs(veh.ledger_error()).max() <= 1e-9  # the patch keeps every unit
     n_bad, p_min, n = rejected(sc, 120, steps=(50, 150))
     assert n_bad > 0, f"a physical -1 went unnoticed (smallest p = {p_min:.3g} of {n})"
+
+
+@pytest.mark.slow
+def test_false_alarm_rate_is_at_most_the_stated_one():
+    """Two ensembles of the *same* model (the aggregate model, independent seeds) are
+    compared as above, 150 times: the family-wise rate must be at most 1 %. Allowing 5
+    rejections of 150 errs with probability 0.004 when the true rate is 1 %; Bonferroni is
+    conservative, so the true rate is lower (measured: 3 of 500 for case 2-2, 2 of 500 for
+    case 1, 1 of 300 for case 3-3). The same count without the Bonferroni correction
+    (each test at 1 %) rejects far more often, which shows the check can fail."""
+    sc = load_scenario("paper/case-2-2")
+    pairs, corrected, uncorrected = 150, 0, 0
+    for k in range(pairs):
+        a = simulate_aggregate(sc, replicates=SLOW_REPLICATES, seed=5000 + 2 * k, steps=300)
+        b = simulate_aggregate(sc, replicates=SLOW_REPLICATES, seed=5001 + 2 * k, steps=300)
+        p = equivalence_pvalues(a.levels, b.levels, CHECK_STEPS)
+        corrected += bool((p < FAMILY_ALPHA / p.size).any())
+        uncorrected += bool((p < FAMILY_ALPHA).any())
+    assert corrected <= 5, f"{corrected} of {pairs} families rejected (stated rate 1 %)"
+    assert uncorrected >= 15, f"without Bonferroni only {uncorrected} of {pairs} rejected"
