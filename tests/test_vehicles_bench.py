@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from swarmsim.vehicles import simulate_vehicles
-from swarmsim.vehicles.bench import busy_scenario, run_benchmarks
+from swarmsim.vehicles.bench import busy_scenario, loaded_ring_scenario, run_benchmarks
 
 
 @pytest.mark.bench
@@ -18,6 +18,8 @@ def test_quick_benchmarks_report_every_figure():
         "vehicle_level_trips",
         "vehicle_level_events",
         "vehicle_vs_shuttle_ratio",
+        "vehicle_level_loaded_ring_trips",
+        "loaded_ring_vs_shuttle_ratio",
         "large_factory_wall",
     ):
         assert want in names
@@ -31,3 +33,13 @@ def test_benchmark_floor_is_busy():
     s = simulate_vehicles(busy_scenario(steps=150), replicates=1, seed=3, detail=()).summary()
     assert s["utilisation"] >= 0.8
     assert s["trips_empty"] > 0 and s["trips_loaded"] > 0
+
+
+def test_loaded_ring_is_loaded_and_busy():
+    """The second (c) scenario: every trip loaded, as the shuttles of (b), fleet busy >= 80 %."""
+    s = simulate_vehicles(
+        loaded_ring_scenario(steps=150), replicates=1, seed=3, detail=()
+    ).summary()
+    assert s["utilisation"] >= 0.8
+    assert s["trips_empty"] == 0 and s["trips_loaded"] >= 0.95 * 6 * 150  # 6 routes, each step
+    assert s["trips_virtual"] == 0  # physical mode: the -1 is a real reverse trip

@@ -6,7 +6,9 @@ In one run:
 (b) a plain SimPy shuttle ring written here: V vehicles carry units station to station around
     6 stations (``simpy.Container`` stations that never run dry), always busy, trips/s;
 (c) swarmsim's vehicle level (physical mode) on a factory where the fleet is busy at least
-    80 % of the time, trips/s and SimPy events/s, and the ratio (c)/(b) (target >= 0.5);
+    80 % of the time, trips/s and SimPy events/s, and the ratio (c)/(b) (target >= 0.5), on
+    two floors: ``busy_scenario`` (half of the trips are empty returns; a trip is any
+    vehicle movement) and ``loaded_ring_scenario`` (every trip loaded, as in (b));
 (d) a 200-PP random factory with 5,000 vehicles over 300 steps: wall time (target < 60 s)
     and peak memory (target < 1 GiB), measured in a fresh subprocess (``ru_maxrss``).
 
@@ -28,7 +30,7 @@ import simpy
 
 from swarmsim.benchmarks import bench_row
 from swarmsim.control.spec import ControlSpec
-from swarmsim.factory import Factory, random_factory
+from swarmsim.factory import Factory, cycle, random_factory
 from swarmsim.scenario.model import Scenario, TransportSpec
 from swarmsim.vehicles.simulate import simulate_vehicles
 
@@ -108,6 +110,25 @@ def busy_scenario(steps: int = 300, fleet: int = 80) -> Scenario:
     )
 
 
+def loaded_ring_scenario(steps: int = 300, fleet: int = 60) -> Scenario:
+    """(c), every trip loaded: a cycle of 6 PPs with 10-step routes, every input buffer full
+    (10^5 units) and every output empty, production slow (h = 10^-4). Every route's guidance
+    stays at -1, so every dispatch is a reverse trip that picks at ``I^d`` and drops at
+    ``O^s``, where the route into ``s`` picks next: a vehicle chains loaded trips around
+    the ring, like the shuttles of (b), and a fleet of 60 (6 routes x 10 steps) is always
+    loaded."""
+    f = Factory.from_graph(cycle(6), h=1e-4, input_levels=1e5, output_levels=0.0)
+    return Scenario(
+        name="bench-loaded-ring",
+        steps=steps,
+        seed=1,
+        factory=f,
+        control=ControlSpec(law="procedure1", normalizer="arctan", gain=0.75, delta="min"),
+        transport=TransportSpec("fixed", np.full(6, 10, dtype=np.int64)),
+        vehicles={"mode": "physical", "fleet": fleet},
+    )
+
+
 def large_scenario(n: int = 200, fleet: int = 5000, steps: int = 300) -> Scenario:
     """(d): a seeded random factory of ``n`` PPs (a spanning cycle plus chords), initial levels
     0-40, the consensus law, trip times from the layout at 10 m/step with 10 % jitter."""
@@ -146,6 +167,7 @@ def _vehicle_level(sc: Scenario, replicates: int) -> dict:
     return {
         "wall": wall,
         "trips": trips,
+        "loaded": s["trips_loaded"] + s["trips_virtual"],
         "events": s["des_events"],
         "utilisation": s["utilisation"],
     }
@@ -183,12 +205,16 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
     # should compare the two codes, not two moments of the machine's load.
     repeats = 1 if quick else REPEATS
     sc = busy_scenario(steps=60 if quick else 300)
-    ring, trips_s, vl = 0.0, 0.0, {}
+    loaded_sc = loaded_ring_scenario(steps=60 if quick else 300)
+    ring, trips_s, vl, loaded_s, lr = 0.0, 0.0, {}, 0.0, {}
     for _ in range(repeats):
         ring = max(ring, shuttle_ring(60, 2 * 10**4 if quick else 3 * 10**5))
         run = _vehicle_level(sc, 1 if quick else 4)
         if run["trips"] / run["wall"] > trips_s:
             trips_s, vl = run["trips"] / run["wall"], run
+        run = _vehicle_level(loaded_sc, 1 if quick else 4)
+        if run["loaded"] / run["wall"] > loaded_s:
+            loaded_s, lr = run["loaded"] / run["wall"], run
     note = f"60 vehicles, 6 stations, always busy; best of {repeats}"
     rows.append(bench_row("simpy_shuttle_ring", ring, "trips/s", note=note))
     ratio = trips_s / ring
@@ -199,7 +225,9 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
             trips_s,
             "trips/s",
             note=f"busy-6: 18 routes, fleet 80, 4 x 300 steps, utilisation "
-            f"{vl['utilisation']:.2f}; best of {repeats}",
+            f"{vl['utilisation']:.2f}; best of {repeats}; a trip is any vehicle movement, "
+            f"{vl['loaded'] / vl['trips']:.0%} of them loaded "
+            f"({vl['loaded'] / vl['wall']:.3g} loaded trips/s)",
         )
     )
     rows.append(
@@ -230,6 +258,27 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
             "(c) trips/s over (b) trips/s",
         )
     )
+    loaded_ratio = loaded_s / ring
+    rows.append(
+        bench_row(
+            "vehicle_level_loaded_ring_trips",
+            loaded_s,
+            "trips/s",
+            note=f"loaded ring: 6 routes of 10 steps, fleet 60, 4 x 300 steps, every trip "
+            f"loaded ({lr['loaded']:,} of {lr['trips']:,}), utilisation "
+            f"{lr['utilisation']:.2f}; best of {repeats}",
+        )
+    )
+    rows.append(
+        bench_row(
+            "loaded_ring_vs_shuttle_ratio",
+            loaded_ratio,
+            "ratio",
+            RATIO_TARGET,
+            (loaded_ratio >= RATIO_TARGET and lr["utilisation"] >= BUSY_TARGET) if judge else None,
+            "(c) on the loaded ring, loaded trips/s over (b) trips/s",
+        )
+    )
     if quick:
         small = large_scenario(n=30, fleet=300, steps=50)
         t0 = time.perf_counter()
@@ -250,7 +299,10 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         check=True,
     )
     big = json.loads(out.stdout.strip().splitlines()[-1])
-    note = f"{big['pps']} PPs, {big['routes']} routes, {big['fleet']} vehicles, 300 steps, {big['trips']:,} trips"
+    note = (
+        f"{big['pps']} PPs, {big['routes']} routes, {big['fleet']} vehicles, 300 steps, "
+        f"{big['trips']:,} trips, utilisation {big['utilisation']:.2f}"
+    )
     rows.append(
         bench_row(
             "large_factory_wall",
