@@ -11,7 +11,7 @@ import contextlib
 import json
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -50,9 +50,33 @@ def _write(
     return Path(target)
 
 
-def write_parquet(frame: pd.DataFrame, target: str | os.PathLike) -> Path:
-    """Write ``frame`` to ``target`` as parquet (pyarrow), atomically."""
-    return _write(target, lambda p: frame.to_parquet(p, index=False, engine="pyarrow"))
+def write_parquet(frame: pd.DataFrame | Iterable[pd.DataFrame], target: str | os.PathLike) -> Path:
+    """Write ``frame`` to ``target`` as parquet (pyarrow), atomically.
+
+    ``frame`` may also be an iterable of frames with the same columns and dtypes (e.g. one
+    per block of replicates): each becomes a row group, and only one is in memory at a time.
+    """
+    if isinstance(frame, pd.DataFrame):
+        return _write(target, lambda p: frame.to_parquet(p, index=False, engine="pyarrow"))
+    return _write(target, lambda p: _write_batches(frame, p))
+
+
+def _write_batches(frames: Iterable[pd.DataFrame], path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    writer = None
+    try:
+        for frame in frames:
+            table = pa.Table.from_pandas(frame, preserve_index=False)
+            if writer is None:
+                writer = pq.ParquetWriter(path, table.schema)
+            writer.write_table(table)
+    finally:
+        if writer is not None:
+            writer.close()
+    if writer is None:
+        raise ValueError(f"{path}: no frames to write")
 
 
 def write_json(obj: Any, target: str | os.PathLike) -> Path:

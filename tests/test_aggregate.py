@@ -388,3 +388,41 @@ def test_progress_moves_during_a_run_and_adds_up(backend, monkeypatch):
     assert len(calls) >= 10
     quiet = simulate_aggregate(sc, replicates=5, backend=backend)
     np.testing.assert_array_equal(res.levels, quiet.levels)  # slicing changes no number
+
+
+def test_trajectories_written_in_batches_read_back_as_one_frame(tmp_path):
+    """`swarmsim run` writes the tidy trajectories block by block (memory for one block);
+    the file reads back as the frame built whole, dtypes and row order included."""
+    import pandas as pd
+
+    from swarmsim.io import write_parquet
+
+    sc = scenario("procedure2", 3, steps=20)
+    res = simulate_aggregate(sc, replicates=7)
+    per_replicate = 21 * sc.factory.n_buffers
+    batches = list(res.trajectory_batches(rows=2 * per_replicate))
+    assert [b["replicate"].unique().tolist() for b in batches] == [[0, 1], [2, 3], [4, 5], [6]]
+    whole = res.trajectories()
+    pd.testing.assert_frame_equal(pd.concat(batches, ignore_index=True), whole)
+    write_parquet(iter(batches), tmp_path / "batched.parquet")
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "batched.parquet"), whole)
+    # a batch can be smaller than one replicate's rows: it is then one replicate
+    assert len(list(res.trajectory_batches(rows=1))) == 7
+
+
+def test_batched_parquet_write_that_fails_leaves_nothing(tmp_path):
+    import pandas as pd
+
+    from swarmsim.io import write_parquet
+
+    target = tmp_path / "t.parquet"
+    write_parquet(pd.DataFrame({"a": [1.0]}), target)
+
+    def failing():
+        yield pd.DataFrame({"a": [2.0]})
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        write_parquet(failing(), target)
+    assert pd.read_parquet(target)["a"].tolist() == [1.0]  # the earlier file, untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.parquet"]  # no temporary left

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,7 +11,12 @@ import pandas as pd
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 
-__all__ = ["AggregateResult", "levels_frame"]
+__all__ = ["BATCH_ROWS", "AggregateResult", "levels_frame"]
+
+#: Rows of the tidy trajectories frame built at a time when it is written in batches
+#: (about 90 MB of frame): the frame has five columns per level, so built whole it would
+#: take about three times the memory of the levels themselves.
+BATCH_ROWS = 4_000_000
 
 
 @dataclass(eq=False)
@@ -70,6 +76,14 @@ class AggregateResult:
         """Tidy frame: ``replicate, step, pp, buffer, level``."""
         return levels_frame(self.levels)
 
+    def trajectory_batches(self, rows: int = BATCH_ROWS) -> Iterator[pd.DataFrame]:
+        """:meth:`trajectories` in consecutive blocks of whole replicates (about ``rows`` rows
+        each, at least one replicate), in the same row order."""
+        r, t1, nb = self.levels.shape
+        per = max(1, rows // (t1 * nb))
+        for a in range(0, r, per):
+            yield levels_frame(self.levels[a : a + per], first=a)
+
     def routes_frame(self) -> pd.DataFrame:
         """Tidy frame of the detailed replicates: ``replicate, step, route, u_c, u_a``."""
         k, t, m = self.u_c.shape
@@ -86,6 +100,11 @@ class AggregateResult:
     def tables(self) -> dict[str, pd.DataFrame]:
         return {"trajectories": self.trajectories(), "routes": self.routes_frame()}
 
+    def batched_tables(self) -> dict[str, pd.DataFrame | Iterator[pd.DataFrame]]:
+        """:meth:`tables` for writing (:func:`swarmsim.io.write_parquet`): the trajectories as
+        :meth:`trajectory_batches`, so that writing needs memory for one batch, not all."""
+        return {"trajectories": self.trajectory_batches(), "routes": self.routes_frame()}
+
     def summary(self) -> dict:
         err = np.abs(self.mass_balance_error()).max()
         tr = self.scenario.transport
@@ -101,8 +120,9 @@ class AggregateResult:
         }
 
 
-def levels_frame(levels: np.ndarray) -> pd.DataFrame:
-    """``(R, T+1, 2N)`` levels as the tidy ``trajectories`` frame.
+def levels_frame(levels: np.ndarray, first: int = 0) -> pd.DataFrame:
+    """``(R, T+1, 2N)`` levels as the tidy ``trajectories`` frame, replicates numbered from
+    ``first``.
 
     Rows are ordered by replicate, step, PP, buffer (input first).
     """
@@ -110,7 +130,7 @@ def levels_frame(levels: np.ndarray) -> pd.DataFrame:
     n = nb // 2
     return pd.DataFrame(
         {
-            "replicate": np.repeat(np.arange(r, dtype=np.int32), t1 * nb),
+            "replicate": np.repeat(np.arange(first, first + r, dtype=np.int32), t1 * nb),
             "step": np.tile(np.repeat(np.arange(t1, dtype=np.int32), nb), r),
             "pp": np.tile(np.repeat(np.arange(1, n + 1, dtype=np.int32), 2), r * t1),
             "buffer": pd.Categorical.from_codes(

@@ -155,7 +155,10 @@ def run(args: argparse.Namespace) -> int:
         **result.summary(),
     }
     with staged_directory(out) as stage:
-        for name, frame in result.tables().items():
+        # The aggregate model's trajectories are written block by block: as one tidy frame
+        # they would take about three times the memory of the levels.
+        tables = getattr(result, "batched_tables", result.tables)()
+        for name, frame in tables.items():
             write_parquet(frame, stage / f"{name}.parquet")
         if scenario.path is not None:
             shutil.copyfile(scenario.path, stage / "scenario.toml")
