@@ -341,6 +341,18 @@ def test_from_graph_lays_out_pps_without_pos():
     np.testing.assert_array_equal(f.route_delays, [0, 0, 0])
 
 
+@pytest.mark.parametrize("n", [4, 25, 100])
+def test_spring_layout_has_the_density_of_the_named_topologies(n):
+    """A graph without positions is laid out in metres like the named topologies: routes
+    a few SPACING_M long (the vehicle level's transit times follow them), not unit-scale."""
+    from swarmsim.factory.factory import SPACING_M
+
+    g = nx.DiGraph(cycle(n).edges)  # the cycle's routes without its circle layout
+    f = Factory.from_graph(g, h=0.1, input_levels=0.0, output_levels=0.0)
+    length = np.linalg.norm(f.positions[f.route_dest] - f.positions[f.route_source], axis=1)
+    assert 0.3 * SPACING_M < np.median(length) < 3 * SPACING_M, np.median(length)
+
+
 @pytest.mark.parametrize("graph", [cycle(5), star(6), random_factory(9, seed=1)])
 def test_to_graph_round_trip(graph):
     for k, e in enumerate(graph.edges):

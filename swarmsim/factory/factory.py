@@ -29,7 +29,11 @@ import scipy.sparse as sp
 
 from swarmsim.errors import FactoryError
 
-__all__ = ["Factory", "input_row", "output_row"]
+__all__ = ["SPACING_M", "Factory", "input_row", "output_row"]
+
+#: Typical distance between neighbouring PPs on a floor layout, metres (named topologies
+#: place PPs this far apart; a graph without positions is laid out at the same density).
+SPACING_M = 10.0
 
 
 def input_row(pp: int | np.ndarray) -> int | np.ndarray:
@@ -172,7 +176,9 @@ class Factory:
         ``output_level`` and ``pos`` (2-tuple, metres) are used where the keyword
         arguments do not give them. Edges are routes (in ``graph.edges`` order); the edge
         attribute ``delay`` (steps, default 0) is the route's nominal transport delay.
-        A ``spring_layout`` seeded with 0 is used for PPs without ``pos``.
+        A ``spring_layout`` seeded with 0 is used for PPs without ``pos``, scaled so that
+        neighbouring PPs are about :data:`SPACING_M` metres apart, as on the named topologies
+        (the vehicle level's transit times follow these distances).
         """
         if not isinstance(graph, nx.DiGraph) or isinstance(graph, nx.MultiDiGraph):
             raise FactoryError(
@@ -200,7 +206,10 @@ class Factory:
         delays = np.array([graph.edges[e].get("delay", 0) for e in graph.edges], dtype=float)
         positions = [graph.nodes[v].get("pos") for v in nodes]
         if any(p is None for p in positions):
-            layout = nx.spring_layout(graph, seed=0) if n else {}
+            # spring_layout fills [-scale, scale]^2: n PPs at SPACING_M apart need a square
+            # of side about SPACING_M * sqrt(n).
+            scale = SPACING_M * max(1.0, np.sqrt(n)) / 2
+            layout = nx.spring_layout(graph, seed=0, scale=scale) if n else {}
             positions = [
                 p if p is not None else layout[v] for v, p in zip(nodes, positions, strict=True)
             ]

@@ -14,12 +14,9 @@ import networkx as nx
 import numpy as np
 
 from swarmsim.errors import FactoryError
-from swarmsim.factory.factory import Factory
+from swarmsim.factory.factory import SPACING_M, Factory
 
 __all__ = ["TOPOLOGIES", "build_topology", "cycle", "grid", "line", "random_factory", "star"]
-
-#: Spacing of PPs on the floor layouts, metres.
-SPACING_M = 10.0
 
 
 def _check_size(kind: str, n: int, minimum: int) -> None:
