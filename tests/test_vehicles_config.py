@@ -61,6 +61,7 @@ def test_good_table(factory):
         ({"fleet": 0}, "vehicles.fleet", 0),
         ({"fleet": -3}, "vehicles.fleet", -3),
         ({"fleet": 2.5}, "vehicles.fleet", 2.5),
+        ({"fleet": 10**9}, "vehicles.fleet", 10**9),  # above MAX_FLEET
         ({"speed": -1.0}, "vehicles.speed", -1.0),
         ({"speed": 0}, "vehicles.speed", 0),
         ({"speed": math.inf}, "vehicles.speed", math.inf),
@@ -123,3 +124,35 @@ def test_aggregate_mode_reports_ignored_keys(factory):
     c = cfg({"capacity": 50, "breakdowns": {"mtbf": 10, "mttr": 1}}, factory)
     assert c.ignored_in_aggregate() == ["capacity", "breakdowns"]
     assert cfg({"mode": "physical", "capacity": 50}, factory).ignored_in_aggregate() == []
+
+
+def test_an_automatic_fleet_too_large_to_build_is_refused(factory):
+    # A speed of 1e-6 m/step makes every layout trip last about 10^7 steps: "auto" would
+    # build one vehicle per step of it, per route. The error comes before any is built.
+    import dataclasses
+
+    from swarmsim.control.spec import ControlSpec
+    from swarmsim.scenario.model import Scenario, TransportSpec
+    from swarmsim.vehicles import simulate_vehicles
+
+    table = {"mode": "physical", "speed": 1e-6, "transit": {"model": "distance"}}
+    sc = Scenario(
+        name="slow",
+        steps=5,
+        seed=1,
+        factory=factory,
+        control=ControlSpec(law="consensus", normalizer="arctan", gain=0.3),
+        transport=TransportSpec("fixed", np.zeros(factory.n_routes, dtype=np.int64)),
+        vehicles=table,
+        source=SOURCE,
+    )
+    with pytest.raises(ScenarioError, match=r"automatic fleet would be .* vehicles") as info:
+        simulate_vehicles(sc)
+    assert (info.value.source, info.value.key, info.value.value) == (
+        SOURCE,
+        "vehicles.fleet",
+        "auto",
+    )
+    # With a fleet given, the same floor runs.
+    res = simulate_vehicles(dataclasses.replace(sc, vehicles={**table, "fleet": 3}))
+    assert res.summary()["fleet"] == 3

@@ -3,7 +3,7 @@
 Keys (all optional; defaults in brackets, see ``docs/vehicles.md``)::
 
     mode      = "aggregate" | "physical"                   ["aggregate"]
-    fleet     = "auto" | integer >= 1                       ["auto"]
+    fleet     = "auto" | integer in [1, MAX_FLEET]          ["auto"]
     speed     = metres per control step, > 0                [10.0]
     capacity  = number > 0 | {input = .., output = ..}      [inf: unbounded]
                 (each side a number or a list with one value per PP)
@@ -41,6 +41,10 @@ TRANSIT_MODELS = ("transport", "fixed", "route", "trip", "distance")
 #: Default vehicle speed, metres per control step (one PP spacing of the named layouts).
 DEFAULT_SPEED = 10.0
 DEFAULT_POSITION_INTERVAL = 1.0
+#: Most vehicles a run may have (given or sized automatically): each is a SimPy process of
+#: about 10 kB, so this bounds the fleet's memory near 2 GB and keeps a typo (or a speed
+#: of 1e-9 m/step under ``transit = "auto"``) from hanging the machine.
+MAX_FLEET = 200_000
 
 _KEYS = ("mode", "fleet", "speed", "capacity", "transit", "breakdowns", "position_interval")
 _TRANSIT_KEYS = {
@@ -248,8 +252,10 @@ class _Validator:
     def fleet(self, value: Any) -> int | None:
         if value == "auto":
             return None
-        if not _is_int(value) or value < 1:
-            self.fail("fleet", value, 'an integer number of vehicles >= 1, or "auto"')
+        if not _is_int(value) or not 1 <= value <= MAX_FLEET:
+            self.fail(
+                "fleet", value, f'an integer number of vehicles in [1, {MAX_FLEET:,}], or "auto"'
+            )
         return int(value)
 
     def _per_pp(self, key: str, value: Any, n: int) -> np.ndarray:

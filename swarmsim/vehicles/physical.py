@@ -239,12 +239,9 @@ class PhysicalFloor(FleetPolicy, Floor):
             self.park(v, home)
         self.start_policy(fleet)
 
-    def transit_sizes(self):
-        """Per route, the largest transit (steps) for the automatic fleet size."""
-        ms = self.transit.max_steps
-        if ms is not None:
-            return ms
-        return [math.ceil(v) for v in self.transit._dist_list]
+    def transit_sizes(self) -> list[int]:
+        """Per route, the longest transit (whole steps)."""
+        return self.transit.longest()
 
     # ------------------------------------------------------------------ buffers
     def level(self, row: int) -> float:

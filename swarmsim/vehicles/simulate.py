@@ -9,12 +9,14 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from swarmsim.errors import ScenarioError
 from swarmsim.rng import replicate_streams
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design, design
-from swarmsim.vehicles.config import VehicleConfig
+from swarmsim.vehicles.config import MAX_FLEET, VehicleConfig
 from swarmsim.vehicles.replicate import STREAMS, ReplicateRun, run_replicate
 from swarmsim.vehicles.result import VehicleResult
+from swarmsim.vehicles.transit import TransitModel
 
 __all__ = ["simulate_vehicles"]
 
@@ -42,6 +44,23 @@ def _run_chunk(
         if progress is not None:
             progress(steps)
     return out
+
+
+def _check_auto_fleet(scenario: Scenario, config: VehicleConfig, delay_offset: int) -> None:
+    """Refuse an automatic fleet (sum over routes of the longest transit + 1) above
+    :data:`~swarmsim.vehicles.config.MAX_FLEET` before building it."""
+    longest = TransitModel(scenario, config, np.random.default_rng(0), delay_offset).longest()
+    size = sum(v + 1 for v in longest)
+    if size > MAX_FLEET:
+        raise ScenarioError(
+            scenario.source,
+            "vehicles.fleet",
+            "auto",
+            f"the automatic fleet would be {float(size):.3g} vehicles (one per step of the "
+            f"longest trip, per route; longest {float(max(longest)):.3g} steps), above "
+            f"{MAX_FLEET:,}: check "
+            "vehicles.speed and the transit times, or give fleet (physical mode)",
+        )
 
 
 def simulate_vehicles(
@@ -88,6 +107,8 @@ def simulate_vehicles(
         )
     config = config.with_overrides(mode=mode, fleet=fleet)
     requested = config.fleet
+    if config.mode == "aggregate" or config.fleet is None:
+        _check_auto_fleet(scenario, config, _delay_offset)
     dsg = design(scenario.factory, scenario.control, scenario.transport.delays)
     detail_set = frozenset(int(k) for k in detail if 0 <= int(k) < replicates)
     t0 = time.perf_counter()

@@ -91,6 +91,13 @@ class TransitModel:
         if self.max_steps is not None and (self.max_steps < 0).any():
             raise ValueError(f"a delay offset of {offset} makes some transit negative")
 
+    def longest(self) -> list[int]:
+        """Per route, the longest trip in whole steps (the layout time, rounded up, for
+        ``distance``: the jitter is unbounded), for the automatic fleet size."""
+        if self.max_steps is not None:
+            return [int(v) for v in self.max_steps]
+        return [int(np.ceil(v)) for v in self._distance]
+
     @property
     def integer(self) -> bool:
         """True when every trip time is a whole number of steps."""
