@@ -42,9 +42,10 @@ TRANSIT_MODELS = ("transport", "fixed", "route", "trip", "distance")
 DEFAULT_SPEED = 10.0
 DEFAULT_POSITION_INTERVAL = 1.0
 #: Most vehicles a run may have (given or sized automatically): each is a SimPy process of
-#: about 10 kB, so this bounds the fleet's memory near 2 GB and keeps a typo (or a speed
-#: of 1e-9 m/step under ``transit = "auto"``) from hanging the machine.
-MAX_FLEET = 200_000
+#: about 1.3 kB (measured: 50,000 idle vehicles add 63 MB), so this bounds the fleet near
+#: 1.3 GB per replicate and keeps a typo (or a speed of 1e-9 m/step with layout transits
+#: and ``fleet = "auto"``) from hanging the machine.
+MAX_FLEET = 1_000_000
 
 _KEYS = ("mode", "fleet", "speed", "capacity", "transit", "breakdowns", "position_interval")
 _TRANSIT_KEYS = {
