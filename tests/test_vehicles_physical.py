@@ -236,3 +236,34 @@ def test_a_small_fleet_is_short_during_the_transient(case):
     late = fired[fired["depart"] >= 30]
     assert (fired["reason"] == "no_vehicle").sum() > 5 * (late["reason"] == "no_vehicle").sum()
     assert (late["reason"] == "no_vehicle").mean() <= 0.1
+
+
+def test_trace_idle_vehicles_spread_to_the_reserves():
+    # No stock, no guidance: 6 vehicles start round-robin at the routes' sources (3 at PP 1,
+    # 3 at PP 2). Each PP's reserve is min(1 + L, 6 // 3) = 2 vehicles (L = 2 steps): PP 3
+    # calls one spare vehicle from PP 2, then one from PP 1, two routes away; then nothing
+    # moves.
+    res = simulate_vehicles(saturated_line(3, [0.0, 0.0, 0.0], fleet=6), seed=1)
+    assert served(res.trips()) == [
+        (5, 2, 2, 3, 1, "empty", 0.125, 2.125),
+        (4, 1, 1, 2, 1, "empty", 0.125, 2.125),
+        (4, 2, 2, 3, 1, "empty", 2.125, 4.125),
+    ]
+
+
+@pytest.mark.parametrize("fleet", [3, 4, 6])
+def test_a_saturated_route_needs_its_round_trip_in_vehicles(fleet):
+    # Route 1 -> 2 fires every step (2-step trips, 300 units to move): a vehicle is back at
+    # PP 1 after 4 steps, so 4 vehicles serve every dispatch and 3 serve at most 3 in 4.
+    steps = 40
+    res = simulate_vehicles(saturated_line(2, [300.0, 0.0], fleet=fleet, steps=steps), seed=1)
+    s = res.summary()
+    assert s["dispatch_fired"] == steps
+    if fleet >= 4:
+        assert s["lost_no_vehicle"] == 0
+    else:
+        assert s["dispatched"] <= fleet / 4 * steps + fleet
+        assert s["lost_no_vehicle"] >= steps / 4 - fleet
+    trips = res.trips()
+    empty = trips[trips["kind"] == "empty"]
+    assert (empty["origin"] == 2).all() and (empty["destination"] == 1).all()  # only returns
