@@ -104,9 +104,13 @@ class FleetPolicy:
         return max(self.reserve[k] - len(self.pools[k]) - self.incoming[k], self.unmet(k))
 
     def _idle_spare(self, j: int) -> float:
-        """Shortfall-like test for the second pass's donors: a PP with demand gives none
-        (``+inf``), one without gives what it holds above its reserve."""
-        return math.inf if self.dbar[j] > DEMAND_EPS else self.reserve_short(j)
+        """Shortfall-like test for the second pass's donors: a PP with demand (a target of
+        more than :data:`CALL_THRESHOLD` vehicles) gives none (``+inf``), one without gives
+        what it holds above its reserve and target. (The smoothed demand decays by half a
+        step, so "no demand" cannot wait for it to reach zero.)"""
+        if self.dbar[j] * self.lead[j] > CALL_THRESHOLD:
+            return math.inf
+        return self.reserve_short(j)
 
     def _rebalance(self):
         """After each step's dispatches: smooth the demand; every PP below target calls
