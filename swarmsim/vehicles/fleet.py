@@ -13,8 +13,8 @@ the pick-ups expected while the nearest called vehicle drives there); its *reser
    calls vehicles from the nearest PPs (at most :data:`DEMAND_RADIUS` routes away) that stay
    at or above target without them.
 3. Then each PP more than :data:`CALL_THRESHOLD` below its reserve or target calls vehicles
-   from PPs without demand (at most :data:`CALL_RADIUS` routes away) that stay at or above
-   their reserve.
+   from PPs without demand (a target under :data:`CALL_THRESHOLD`; at most
+   :data:`CALL_RADIUS` routes away) that stay at or above their reserve.
 
 docs/vehicles.md gives the reasons and measured figures. The mixin expects the physical
 floor's ``pools`` (idle vehicles per PP, FIFO), the vehicles' ``wake`` events and ``token``
