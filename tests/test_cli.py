@@ -228,3 +228,11 @@ def test_design_into_a_closed_pipe_is_no_traceback(monkeypatch):
 
     monkeypatch.setattr("sys.stdout", ClosedPipe())
     assert main(["design", "paper/case-1"]) == 0
+
+
+def test_a_run_too_large_for_memory_is_refused_up_front(tmp_path, capsys):
+    out = tmp_path / "o"
+    # 1e8 replicates of the 12-buffer paper factory: 2.7 TiB of levels
+    assert main(["run", "paper/case-1", "-R", "100000000", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--replicates = 100000000" in err and "GiB" in err and not out.exists()

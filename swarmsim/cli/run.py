@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import shutil
 import time
 from pathlib import Path
@@ -97,6 +98,27 @@ def _check(args: argparse.Namespace) -> None:
         raise SwarmsimError(f"--replicate = {args.replicate}: must be in 0..{args.replicates - 1}")
 
 
+#: A run whose stock levels alone would take more than this share of the machine's memory
+#: is refused up front (it would end in a MemoryError or the OOM killer, after the seeding).
+MEMORY_SHARE = 0.8
+
+
+def _check_memory(replicates: int, steps: int, buffers: int) -> None:
+    """SwarmsimError when the ``(R, T+1, 2N)`` float64 levels cannot fit in memory."""
+    need = replicates * (steps + 1) * buffers * 8
+    try:
+        have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):  # not POSIX: no check
+        return
+    if need > MEMORY_SHARE * have:
+        raise SwarmsimError(
+            f"--replicates = {replicates} x --steps = {steps} x {buffers} buffers: the stock "
+            f"levels alone take {need / 2**30:.1f} GiB, more than {MEMORY_SHARE:.0%} of this "
+            f"machine's {have / 2**30:.1f} GiB; run fewer replicates (or several runs with "
+            "other seeds)"
+        )
+
+
 def simulate(args: argparse.Namespace, scenario, update):
     """Run the chosen model; returns its result object."""
     steps = scenario.steps if args.steps is None else args.steps
@@ -137,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     out = args.out or Path("results") / scenario.name
     check_output_directory(out)  # before the simulation, not after it
+    _check_memory(args.replicates, steps, scenario.factory.n_buffers)
     t0 = time.perf_counter()
     with progress_bar(
         args.replicates * steps, f"{scenario.name} ({args.model})", args.quiet
