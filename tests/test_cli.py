@@ -236,3 +236,23 @@ def test_a_run_too_large_for_memory_is_refused_up_front(tmp_path, capsys):
     assert main(["run", "paper/case-1", "-R", "100000000", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "--replicates = 100000000" in err and "GiB" in err and not out.exists()
+
+
+def test_vehicles_table_is_validated_even_for_an_aggregate_run(tmp_path, capsys):
+    bad = tmp_path / "typo.toml"
+    bad.write_text('name = "x"\nsteps = 5\n[factory]\ntopology = "cycle"\nsize = 3\nproduction_gain = 0.1\n'
+                   '[control]\nlaw = "procedure1"\ngain = 0.3\n[vehicles]\nfleeet = 3\n')  # fmt: skip
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "typo.toml" in err and "vehicles.fleeet" in err
+    assert main(["design", str(bad)]) == 2
+
+
+@pytest.mark.parametrize("command", [["paper", "-R", "50"], ["compare", "paper/case-2-3"]])
+def test_long_commands_refuse_a_foreign_out_directory_before_computing(tmp_path, capsys, command):
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("not a swarmsim result")
+    assert main([*command, "--out", str(foreign)]) == 2
+    assert "not swarmsim results" in capsys.readouterr().err
+    assert (foreign / "notes.txt").read_text() == "not a swarmsim result"

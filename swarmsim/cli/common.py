@@ -41,8 +41,20 @@ def add_scenario_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def load(name_or_path: str) -> Scenario:
-    """Load a scenario file or a built-in scenario by name."""
-    return load_scenario(resolve_scenario(name_or_path))
+    """Load a scenario file or a built-in scenario by name.
+
+    A ``[vehicles]`` table is validated here too, whichever command or model runs, so that
+    a misspelt key is an error even in an aggregate run (the scenario loader cannot do it:
+    it sits below the vehicle level).
+    """
+    scenario = load_scenario(resolve_scenario(name_or_path))
+    if scenario.vehicles:
+        from swarmsim.vehicles import VehicleConfig
+
+        VehicleConfig.from_table(
+            scenario.vehicles, source=scenario.source, factory=scenario.factory
+        )
+    return scenario
 
 
 def design_notes(scenario: Scenario, block: dict) -> list[str]:

@@ -12,7 +12,12 @@ import argparse
 import sys
 
 from swarmsim import io as sio
-from swarmsim.cli.common import add_scenario_argument, load, staged_directory
+from swarmsim.cli.common import (
+    add_scenario_argument,
+    check_output_directory,
+    load,
+    staged_directory,
+)
 from swarmsim.errors import SwarmsimError
 
 __all__ = ["register", "run"]
@@ -94,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from analysis.sweep import PREDICT_TOL, answer, physical_sweep, sweep_figure
     from swarmsim.vehicles import VehicleConfig
 
+    check_output_directory(args.out)  # before the long computation, not after it
     tol = PREDICT_TOL if args.tolerance is None else args.tolerance
     if not tol > 0:
         raise SwarmsimError(f"--tolerance = {args.tolerance}: must be > 0 units of material")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from swarmsim.cli.common import staged_directory
+from swarmsim.cli.common import check_output_directory, staged_directory
 from swarmsim.errors import SwarmsimError
 
 __all__ = ["register", "run"]
@@ -54,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
         raise SwarmsimError(
             f"--replicates = {args.replicates}: must be >= 2 (confidence intervals need two)"
         )
+
+    check_output_directory(args.out)  # before the long computation, not after it
 
     def say(case: str) -> None:
         if not args.quiet:

@@ -9,6 +9,8 @@ import shutil
 import time
 from pathlib import Path
 
+import pandas as pd
+
 from swarmsim.cli.common import (
     add_scenario_argument,
     check_output_directory,
@@ -193,19 +195,24 @@ def run(args: argparse.Namespace) -> int:
     if args.rerun is not None:
         from swarmsim.recording import record_directory
 
-        record_directory(out, args.rerun, replicate=args.replicate, spawn=args.spawn)
+        # the tables still in memory are not read back from the files just written
+        in_memory = {k: v for k, v in tables.items() if isinstance(v, pd.DataFrame)}
+        record_directory(
+            out, args.rerun, replicate=args.replicate, spawn=args.spawn, tables=in_memory
+        )
     if not args.quiet:
-        print(_report(summary, out, design_notes(scenario, summary["design"])))
+        files = [f"{name}.parquet" for name in tables] + ["summary.json", "scenario.toml"]
+        print(_report(summary, out, design_notes(scenario, summary["design"]), files))
     return 0
 
 
-def _report(summary: dict, out: Path, notes: list[str]) -> str:
+def _report(summary: dict, out: Path, notes: list[str], files: list[str]) -> str:
     d = summary["design"]
     gm = d["gamma_m"]
     lines = [
         f"{summary['scenario']}: {summary['model']} model, {summary['replicates']} replicate(s) x {summary['steps']} steps, seed {summary['seed']}, {summary['wall_s']:.2f} s",
         f"  design {d['law']}: gamma_m {min(gm):.4f}..{max(gm):.4f}, delta {min(d['delta']):.4f}, delta_min {d['delta_min']:.4f}, margin {d['margin']:+.4f} ({d['verdict']})",
         *(f"  note: {n}" for n in notes),
-        f"  results in {out}/ (trajectories.parquet, summary.json)",
+        f"  results in {out}/ ({', '.join(files)})",
     ]
     return "\n".join(lines)
