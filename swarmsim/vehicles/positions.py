@@ -25,40 +25,54 @@ def sample_positions(segments: Sequence[np.ndarray], times: np.ndarray) -> pd.Da
     """``time, vehicle, x, y, state, route`` for every vehicle at every time in ``times``.
 
     ``segments[v]`` is the ``(S, 8)`` segment array of vehicle ``v``, ordered by ``t0``.
+    Rows are ordered by time, then vehicle, as a viewer reads them; a vehicle without
+    segments has no rows. One ``searchsorted`` serves every vehicle: segment start times and
+    query times are both keyed ``rank * scale + t`` (``scale`` above every time), so the
+    segments of all vehicles form one sorted array and no Python loop runs per vehicle.
     """
-    times = np.asarray(times, dtype=float)
-    parts_t, parts_v, parts_x, parts_y, parts_s, parts_r = [], [], [], [], [], []
-    for vid, seg in enumerate(segments):
-        if len(seg) == 0:
-            continue
-        t0, t1 = seg[:, 0], seg[:, 1]
-        idx = np.clip(np.searchsorted(t0, times, side="right") - 1, 0, len(seg) - 1)
-        span = t1[idx] - t0[idx]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(span > 0, (times - t0[idx]) / span, 1.0)
-        frac = np.clip(frac, 0.0, 1.0)
-        s = seg[idx]
-        parts_t.append(times)
-        parts_v.append(np.full(len(times), vid, dtype=np.int32))
-        parts_x.append(s[:, 4] + (s[:, 6] - s[:, 4]) * frac)
-        parts_y.append(s[:, 5] + (s[:, 7] - s[:, 5]) * frac)
-        state = s[:, 2].astype(np.int64)
-        state[state == BLOCKED] = 1
-        parts_s.append(state)
-        parts_r.append(s[:, 3].astype(np.int32))
+    times = np.sort(np.asarray(times, dtype=float))
+    vids = np.array([v for v, seg in enumerate(segments) if len(seg)], dtype=np.int64)
+    if vids.size == 0 or times.size == 0:
+        return _frame(
+            *(np.array([], dtype=d) for d in (float, np.int32, float, float, np.int64, np.int32))
+        )
+    segs = [np.asarray(segments[v], dtype=float) for v in vids]
+    counts = np.array([len(seg) for seg in segs], dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    seg = np.concatenate(segs)
+    scale = float(np.ceil(max(times.max(), seg[:, :2].max()) + 1.0))
+    n_v = len(vids)
+    seg_key = np.repeat(np.arange(n_v, dtype=float), counts) * scale + seg[:, 0]
+    q_rank = np.tile(np.arange(n_v), len(times))
+    q_time = np.repeat(times, n_v)
+    idx = np.searchsorted(seg_key, q_rank * scale + q_time, side="right") - 1
+    lo = starts[q_rank]
+    idx = np.clip(idx, lo, lo + counts[q_rank] - 1)
+    s = seg[idx]
+    span = s[:, 1] - s[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(span > 0, (q_time - s[:, 0]) / span, 1.0)
+    frac = np.clip(frac, 0.0, 1.0)
+    state = s[:, 2].astype(np.int64)
+    state[state == BLOCKED] = 1
+    return _frame(
+        q_time,
+        vids[q_rank].astype(np.int32),
+        s[:, 4] + (s[:, 6] - s[:, 4]) * frac,
+        s[:, 5] + (s[:, 7] - s[:, 5]) * frac,
+        state,
+        s[:, 3].astype(np.int32),
+    )
 
-    def cat(parts, dtype):
-        return np.concatenate(parts).astype(dtype) if parts else np.array([], dtype=dtype)
 
-    frame = pd.DataFrame(
+def _frame(time, vehicle, x, y, state, route) -> pd.DataFrame:
+    return pd.DataFrame(
         {
-            "time": cat(parts_t, np.float64),
-            "vehicle": cat(parts_v, np.int32),
-            "x": cat(parts_x, np.float64),
-            "y": cat(parts_y, np.float64),
-            "state": pd.Categorical.from_codes(cat(parts_s, np.int64), list(POSITION_STATES)),
-            "route": cat(parts_r, np.int32),
+            "time": time,
+            "vehicle": vehicle,
+            "x": x,
+            "y": y,
+            "state": pd.Categorical.from_codes(state, list(POSITION_STATES)),
+            "route": route,
         }
     )
-    # Rows ordered by time, then vehicle, as a viewer reads them.
-    return frame.sort_values(["time", "vehicle"], kind="stable", ignore_index=True)
