@@ -24,3 +24,13 @@ def paper_cycle() -> Factory:
 def star4() -> Factory:
     """Fork-join with four PPs: 1 -> 2, 1 -> 3, 2 -> 4, 3 -> 4 (routes share buffers)."""
     return Factory.from_graph(star(4), h=PAPER_H, input_levels=0.0, output_levels=0.0)
+
+
+@pytest.fixture
+def strict_rerun():
+    """rerun's strict mode for one test: bad data raises instead of being dropped with a warning."""
+    import rerun as rr
+
+    rr.set_strict_mode(True)
+    yield
+    rr.set_strict_mode(False)

@@ -23,11 +23,7 @@ T = 20  # control steps of the synthetic runs
 SPS = 4  # samples per step
 
 
-@pytest.fixture(autouse=True)
-def strict_rerun():
-    rr.set_strict_mode(True)
-    yield
-    rr.set_strict_mode(False)
+pytestmark = pytest.mark.usefixtures("strict_rerun")
 
 
 @pytest.fixture

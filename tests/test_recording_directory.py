@@ -8,7 +8,6 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pytest
-import rerun as rr
 from rerun.chunk import RrdReader
 
 from swarmsim.cli.main import main
@@ -44,11 +43,7 @@ amount = 1.0
 """
 
 
-@pytest.fixture(autouse=True)
-def strict_rerun():
-    rr.set_strict_mode(True)
-    yield
-    rr.set_strict_mode(False)
+pytestmark = pytest.mark.usefixtures("strict_rerun")
 
 
 def level(rep: int, step: int, pp: int, buffer: str) -> float:

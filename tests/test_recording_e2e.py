@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pytest
-import rerun as rr
 from rerun.chunk import RrdReader
 
 from swarmsim.aggregate import simulate_aggregate
@@ -18,11 +17,7 @@ from swarmsim.scenario.loader import load_scenario
 STEPS = 160  # past the paper's disturbance at step 150
 
 
-@pytest.fixture(autouse=True)
-def strict_rerun():
-    rr.set_strict_mode(True)
-    yield
-    rr.set_strict_mode(False)
+pytestmark = pytest.mark.usefixtures("strict_rerun")
 
 
 def table(path, entity, component):

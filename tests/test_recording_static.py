@@ -16,11 +16,7 @@ from swarmsim.recording.palette import STATE_RGB, STATES
 T = 4
 
 
-@pytest.fixture(autouse=True)
-def strict_rerun():
-    rr.set_strict_mode(True)
-    yield
-    rr.set_strict_mode(False)
+pytestmark = pytest.mark.usefixtures("strict_rerun")
 
 
 @pytest.fixture
