@@ -39,29 +39,32 @@ def sample_positions(segments: Sequence[np.ndarray], times: np.ndarray) -> pd.Da
     segs = [np.asarray(segments[v], dtype=float) for v in vids]
     counts = np.array([len(seg) for seg in segs], dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    seg = np.concatenate(segs)
-    scale = float(np.ceil(max(times.max(), seg[:, :2].max()) + 1.0))
+    cols = np.concatenate(segs).T.copy()  # (8, S): one contiguous row per field
+    t0, t1 = cols[0], cols[1]
+    scale = float(np.ceil(max(times.max(), t0.max(), t1.max()) + 1.0))
     n_v = len(vids)
-    seg_key = np.repeat(np.arange(n_v, dtype=float), counts) * scale + seg[:, 0]
+    seg_key = np.repeat(np.arange(n_v, dtype=float) * scale, counts) + t0
     q_rank = np.tile(np.arange(n_v), len(times))
     q_time = np.repeat(times, n_v)
-    idx = np.searchsorted(seg_key, q_rank * scale + q_time, side="right") - 1
+    idx = np.searchsorted(seg_key, np.tile(np.arange(n_v) * scale, len(times)) + q_time, "right")
+    idx -= 1
     lo = starts[q_rank]
-    idx = np.clip(idx, lo, lo + counts[q_rank] - 1)
-    s = seg[idx]
-    span = s[:, 1] - s[:, 0]
+    np.clip(idx, lo, lo + counts[q_rank] - 1, out=idx)
+    s0 = t0[idx]
+    span = t1[idx] - s0
     with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(span > 0, (q_time - s[:, 0]) / span, 1.0)
-    frac = np.clip(frac, 0.0, 1.0)
-    state = s[:, 2].astype(np.int64)
+        frac = np.where(span > 0, (q_time - s0) / span, 1.0)
+    np.clip(frac, 0.0, 1.0, out=frac)
+    state = cols[2][idx].astype(np.int64)
     state[state == BLOCKED] = 1
+    ax, ay = cols[4][idx], cols[5][idx]
     return _frame(
         q_time,
         vids[q_rank].astype(np.int32),
-        s[:, 4] + (s[:, 6] - s[:, 4]) * frac,
-        s[:, 5] + (s[:, 7] - s[:, 5]) * frac,
+        ax + (cols[6][idx] - ax) * frac,
+        ay + (cols[7][idx] - ay) * frac,
         state,
-        s[:, 3].astype(np.int32),
+        cols[3][idx].astype(np.int32),
     )
 
 
