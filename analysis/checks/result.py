@@ -183,18 +183,12 @@ class CheckReport:
     @property
     def verdict(self) -> str:
         """Verdict of the proposition checks (not of the extra ones)."""
-        props = self.propositions
-        if any(r.violated for r in props):
-            return VIOLATED
-        return HOLDS if any(r.holds for r in props) else NOT_APPLICABLE
+        return _verdict_of(self.propositions)
 
     @property
     def extra_verdict(self) -> str:
         """Verdict of the extra robustness checks (``not applicable`` when there are none)."""
-        ex = self.extras
-        if any(r.violated for r in ex):
-            return VIOLATED
-        return HOLDS if any(r.holds for r in ex) else NOT_APPLICABLE
+        return _verdict_of(self.extras)
 
     @property
     def certified_by(self) -> list[str]:
@@ -298,3 +292,10 @@ def _short(state: dict[str, Any]) -> str:
             v = f"{v:.6g}"
         parts.append(f"{k}={v}")
     return "; ".join(parts)
+
+
+def _verdict_of(results) -> str:
+    """``violated`` if any result is, else ``holds`` if any holds, else ``not applicable``."""
+    if any(r.violated for r in results):
+        return VIOLATED
+    return HOLDS if any(r.holds for r in results) else NOT_APPLICABLE
