@@ -36,6 +36,20 @@ def table(path, entity, component):
     return t.sort_by([("sim_time", "ascending")])
 
 
+def net_transit_points(path) -> np.ndarray:
+    """Loaded minus virtual transit points on the floor at each whole step of sim time."""
+    t = table(path, "/factory/floor/transit", "Points2D:class_ids")
+    tau = t.column("sim_time").cast(pa.int64()).to_numpy() / 1e9
+    cls = t.column("Points2D:class_ids").to_pylist()
+    return np.array(
+        [
+            sum(1 if c == 1 else -1 for c in row)
+            for row, x in zip(cls, tau, strict=True)
+            if x == int(x)
+        ]
+    )
+
+
 @pytest.mark.parametrize("case", ["paper/case-2-3", "paper/case-3-2"])
 def test_transit_points_match_the_models_material_in_transit(tmp_path, case):
     """At every step, loaded minus virtual points on the floor equal the aggregate model's
@@ -52,16 +66,7 @@ def test_transit_points_match_the_models_material_in_transit(tmp_path, case):
         routes_frame=routes,
         delays=res.route_delays,
     )
-    t = table(path, "/factory/floor/transit", "Points2D:class_ids")
-    tau = t.column("sim_time").cast(pa.int64()).to_numpy() / 1e9
-    cls = t.column("Points2D:class_ids").to_pylist()
-    net = np.array(
-        [
-            sum(1 if c == 1 else -1 for c in row)
-            for row, x in zip(cls, tau, strict=True)
-            if x == int(x)
-        ]
-    )
+    net = net_transit_points(path)
     assert net.shape == (STEPS + 1,)
     np.testing.assert_array_equal(net, np.rint(res.in_transit[0]).astype(int))
     assert np.abs(res.in_transit[0]).max() > 0  # the check is not vacuous
@@ -103,16 +108,7 @@ def test_transit_check_fails_with_a_delay_one_step_off(tmp_path):
         routes_frame=res.routes_frame(),
         delays=res.route_delays + 1,
     )
-    t = table(path, "/factory/floor/transit", "Points2D:class_ids")
-    tau = t.column("sim_time").cast(pa.int64()).to_numpy() / 1e9
-    cls = t.column("Points2D:class_ids").to_pylist()
-    net = np.array(
-        [
-            sum(1 if c == 1 else -1 for c in row)
-            for row, x in zip(cls, tau, strict=True)
-            if x == int(x)
-        ]
-    )
+    net = net_transit_points(path)
     assert not np.array_equal(net, np.rint(res.in_transit[0]).astype(int))
 
 
