@@ -36,3 +36,7 @@ class ScenarioError(SwarmsimError, ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(f"{source}: {key} = {value!r}: {allowed}")
+
+    def __reduce__(self):
+        # picklable with its fields (e.g. raised in a worker or recorder process)
+        return (type(self), (self.source, self.key, self.value, self.allowed))

@@ -678,3 +678,84 @@ def test_trips_that_contradict_the_samples_are_not_used(tmp_path, cyc4):
     np.testing.assert_allclose(xy[k[3], 0], p[0], atol=1e-5)  # held, idle
     assert cls[k[3], 0] == 0
     np.testing.assert_allclose(xy[k[6], 0], on(0.15), atol=1e-5)  # interpolated samples
+
+
+def given_tracks(n_ticks: int, n_vehicles: int = 3, seed: int = 0):
+    from swarmsim.recording.motion import VehicleTracks
+
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+    return VehicleTracks(
+        ids=np.arange(10, 10 + n_vehicles),
+        xy=rng.uniform(0, 5, (n_ticks, n_vehicles, 2)).astype(np.float32),
+        state=rng.integers(0, 5, (n_ticks, n_vehicles)).astype(np.uint16),
+    )
+
+
+def test_vehicle_tracks_are_drawn_as_given(tmp_path, cyc4, trips):
+    """Tracks sampled at the ticks by the caller win over the trips (which still give the
+    lost dispatches to the event log)."""
+    tracks = given_tracks(T * SPS + 1)
+    path = tmp_path / "tracks.rrd"
+    args = {"factory": cyc4, "levels": synthetic_levels(T, 8), "steps": T}
+    record_run(path, **args, trips_frame=trips, vehicle_tracks=tracks, samples_per_step=SPS)
+    xy, cls, tau, _ = vehicle_positions(path)
+    np.testing.assert_array_equal(xy, tracks.xy)
+    np.testing.assert_array_equal(cls, tracks.state)
+    np.testing.assert_allclose(tau, np.arange(T * SPS + 1) / SPS)
+
+
+@pytest.mark.parametrize(
+    "tracks, key",
+    [
+        ("positions", "vehicle_tracks"),
+        (given_tracks(T * 4), "vehicle_tracks.xy.shape"),  # one tick short
+        (given_tracks(T * 2 + 1), "vehicle_tracks.xy.shape"),  # another rate
+    ],
+)
+def test_bad_vehicle_tracks_name_the_key(tmp_path, cyc4, tracks, key):
+    args = {"factory": cyc4, "levels": synthetic_levels(T, 8), "steps": T}
+    with pytest.raises(RecordingError) as err:
+        record_run(tmp_path / "bad.rrd", **args, vehicle_tracks=tracks, samples_per_step=4)
+    assert err.value.key == key
+    assert not (tmp_path / "bad.rrd").exists()
+
+
+@pytest.mark.parametrize("field", ["ids", "xy", "state"])
+def test_bad_vehicle_track_values_name_the_key(tmp_path, cyc4, field):
+    import dataclasses
+
+    good = given_tracks(T * 4 + 1)
+    bad = getattr(good, field).copy()
+    if field == "ids":
+        bad[2] = bad[0]  # a vehicle twice
+    elif field == "xy":
+        bad[5, 1, 0] = np.nan
+    else:
+        bad[7, 2] = 7  # no such state
+    args = {"factory": cyc4, "levels": synthetic_levels(T, 8), "steps": T}
+    with pytest.raises(RecordingError) as err:
+        record_run(
+            tmp_path / "bad.rrd", **args, vehicle_tracks=dataclasses.replace(good, **{field: bad})
+        )
+    assert err.value.key == f"vehicle_tracks.{field}"
+    # the same tracks with good values are accepted
+    record_run(tmp_path / "good.rrd", **args, vehicle_tracks=good)
+
+
+def test_tracks_from_samples_maps_states_by_name():
+    from swarmsim.recording.motion import tracks_from_samples
+    from swarmsim.recording.palette import STATES
+    from swarmsim.vehicles.positions import POSITION_STATES, PositionSamples
+
+    codes = np.arange(len(POSITION_STATES))[None, :]
+    s = PositionSamples(
+        times=np.zeros(1),
+        vehicles=np.arange(codes.size),
+        x=np.ones(codes.shape),
+        y=np.full(codes.shape, 2.0),
+        state=codes,
+        route=np.zeros(codes.shape, dtype=np.int32),
+    )
+    tr = tracks_from_samples(s)
+    assert [STATES[k] for k in tr.state[0]] == list(POSITION_STATES)
+    assert tr.xy.dtype == np.float32 and tr.xy[0, 0].tolist() == [1.0, 2.0]

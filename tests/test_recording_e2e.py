@@ -197,8 +197,16 @@ def test_swarmsim_run_vehicle_level_with_rerun(tmp_path):
     assert main([*args, "--rerun", str(rrd), "-q"]) == 0
     pos = table(rrd, "/factory/floor/vehicles", "Points2D:positions")
     assert pos.num_rows == 40 * 4 + 1
-    n_vehicles = pd.read_parquet(out / "positions.parquet")["vehicle"].nunique()
+    written = pd.read_parquet(out / "positions.parquet").sort_values(["time", "vehicle"])
+    n_vehicles = written["vehicle"].nunique()
     assert {len(v) for v in pos.column("Points2D:positions").to_pylist()} == {n_vehicles}
+    # positions.parquet keeps the scenario's interval (one step); the recording samples the
+    # vehicles' motion itself, 4 times a step, and agrees with the file where both sample
+    assert np.unique(np.diff(np.unique(written["time"]))).tolist() == [1.0]
+    got = np.array(pos.column("Points2D:positions").to_pylist(), dtype=float)
+    want = written[["x", "y"]].to_numpy().reshape(41, n_vehicles, 2)
+    np.testing.assert_allclose(got[::4], want, atol=1e-4)  # float32 in the recording
+    assert np.abs(got[1::4] - got[::4][:-1]).max() > 0  # and moves in between
 
 
 #: Share of vehicle-ticks allowed more than 10 cm from the 4-per-step truth when a run's
@@ -241,3 +249,35 @@ def test_swarmsim_rerun_of_positions_sampled_once_a_step(tmp_path):
     assert off.mean() <= COARSE_OFF_SHARE
     held = tracks_from_positions(coarse.drop(columns="replicate"), ticks)  # samples alone
     assert (np.linalg.norm(held.xy - truth.xy, axis=2) > 0.1).mean() > 4 * COARSE_OFF_SHARE
+
+
+def test_run_with_rerun_records_the_same_in_a_forked_recorder(tmp_path, capsys):
+    """`swarmsim run --rerun` in a fresh process forks the recorder (rerun is imported while
+    the run simulates); in this test process, which has rerun imported, it records in
+    process. Both recordings hold the same buffers, vehicle positions and events."""
+    import subprocess
+    import sys
+
+    args = ["run", "paper/case-2-3", "--model", "vehicle", "--mode", "physical", "--fleet", "20"]
+    args += ["--steps", "60", "--seed", "3"]
+    forked, here = tmp_path / "forked.rrd", tmp_path / "here.rrd"
+    cli = [sys.executable, "-m", "swarmsim.cli.main", *args]
+    run = subprocess.run(
+        [*cli, "--out", str(tmp_path / "a"), "--rerun", str(forked)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "made in a recorder process forked before the simulation" in run.stdout
+    assert main([*args, "--out", str(tmp_path / "b"), "--rerun", str(here)]) == 0
+    assert "made in this process" in capsys.readouterr().out
+    for entity, component in [
+        ("/buffers/pp4/output", "Scalars:scalars"),
+        ("/factory/floor/vehicles", "Points2D:positions"),
+        ("/factory/floor/vehicles", "Points2D:class_ids"),
+        ("/events", "TextLog:text"),
+    ]:
+        a, b = table(forked, entity, component), table(here, entity, component)
+        assert a.num_rows > 0
+        assert a.equals(b), entity

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import contextlib
 import os
 import shutil
 import time
@@ -21,12 +21,11 @@ from swarmsim.cli.common import (
 )
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
+from swarmsim.recording.background import RecorderProcess, start_recorder
 
 __all__ = ["register", "run"]
 
 MODELS = ("aggregate", "vehicle")
-#: Vehicle position sampling (control steps) when a rerun recording is asked for.
-RERUN_POSITION_INTERVAL = 0.25
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -80,6 +79,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--replicate", type=int, default=0, help="the replicate recorded with --rerun (default 0)"
     )
+    p.add_argument(
+        "--samples-per-step",
+        type=int,
+        default=4,
+        help="with --rerun: vehicle position samples per control step (default 4)",
+    )
     p.add_argument("--spawn", action="store_true", help="with --rerun: open the rerun viewer")
     p.add_argument(
         "--quiet", "-q", action="store_true", help="no progress bar, no report on stdout"
@@ -98,6 +103,8 @@ def _check(args: argparse.Namespace) -> None:
         raise SwarmsimError("--mode and --fleet apply to --model vehicle only")
     if args.rerun is not None and not 0 <= args.replicate < args.replicates:
         raise SwarmsimError(f"--replicate = {args.replicate}: must be in 0..{args.replicates - 1}")
+    if args.samples_per_step < 1:
+        raise SwarmsimError(f"--samples-per-step = {args.samples_per_step}: must be >= 1")
 
 
 #: A run whose stock levels alone would take more than this share of the machine's memory
@@ -137,9 +144,6 @@ def simulate(args: argparse.Namespace, scenario, update):
     config = VehicleConfig.from_table(
         scenario.vehicles, source=scenario.source, factory=scenario.factory
     )
-    if args.rerun is not None and config.position_interval > RERUN_POSITION_INTERVAL:
-        # the recording shows vehicles moving along their routes: sample at least 4 times a step
-        config = dataclasses.replace(config, position_interval=RERUN_POSITION_INTERVAL)
     return simulate_vehicles(
         scenario,
         replicates=args.replicates,
@@ -157,11 +161,19 @@ def simulate(args: argparse.Namespace, scenario, update):
 def run(args: argparse.Namespace) -> int:
     _check(args)
     scenario = load(args.scenario)
-    steps = scenario.steps if args.steps is None else args.steps
-    seed = scenario.seed if args.seed is None else args.seed
     out = args.out or Path("results") / scenario.name
     check_output_directory(out)  # before the simulation, not after it
+    steps = scenario.steps if args.steps is None else args.steps
     _check_memory(args.replicates, steps, scenario.factory.n_buffers)
+    # Forked before the simulation, so that rerun is imported while the run simulates.
+    recorder = start_recorder() if args.rerun is not None else None
+    with recorder or contextlib.nullcontext():
+        return _run(args, scenario, out, recorder)
+
+
+def _run(args: argparse.Namespace, scenario, out: Path, recorder: RecorderProcess | None) -> int:
+    steps = scenario.steps if args.steps is None else args.steps
+    seed = scenario.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
     with progress_bar(
         args.replicates * steps, f"{scenario.name} ({args.model})", args.quiet
@@ -192,18 +204,77 @@ def run(args: argparse.Namespace) -> int:
                 f"# scenario {scenario.name} from {scenario.source}\n", stage / "scenario.toml"
             )
         write_json(summary, stage / "summary.json")
+    rrd: Path | None = None
     if args.rerun is not None:
-        from swarmsim.recording import record_directory
-
-        # the tables still in memory are not read back from the files just written
-        in_memory = {k: v for k, v in tables.items() if isinstance(v, pd.DataFrame)}
-        record_directory(
-            out, args.rerun, replicate=args.replicate, spawn=args.spawn, tables=in_memory
-        )
+        # The tables still in memory are not read back (only the recorded replicate's rows
+        # travel to the recorder process); the vehicles are sampled from their state
+        # segments at the recording's rate, whatever interval positions.parquet has.
+        r = args.replicate
+        job = {
+            "replicate": r,
+            "samples_per_step": args.samples_per_step,
+            "spawn": args.spawn,
+            "scenario": scenario,
+            "tables": {
+                k: v[v["replicate"] == r] if "replicate" in v.columns else v
+                for k, v in tables.items()
+                if isinstance(v, pd.DataFrame)
+            },
+            "segments": result.segments(r) if hasattr(result, "segments") else None,
+            "steps": steps,
+        }
+        if recorder is not None:
+            rrd = recorder.call(record_replicate, out, args.rerun, **job)
+        else:
+            rrd = record_replicate(out, args.rerun, **job)
     if not args.quiet:
         files = [f"{name}.parquet" for name in tables] + ["summary.json", "scenario.toml"]
         print(_report(summary, out, design_notes(scenario, summary["design"]), files))
+        if rrd is not None:
+            how = "a recorder process forked before the simulation" if recorder else "this process"
+            print(
+                f"  rerun recording of replicate {args.replicate}: {rrd} "
+                f"({rrd.stat().st_size / 1e6:.2f} MB, made in {how}); open it with: rerun {rrd}"
+            )
     return 0
+
+
+def record_replicate(
+    out: Path,
+    rrd: Path,
+    *,
+    replicate: int,
+    samples_per_step: int,
+    spawn: bool,
+    scenario,
+    tables: dict[str, pd.DataFrame],
+    segments: list | None,
+    steps: int,
+) -> Path:
+    """The ``--rerun`` recording of one replicate of the run just written to ``out``.
+
+    ``tables`` are result tables still in memory; ``segments`` the vehicles' state segments
+    of that replicate (vehicle level), sampled here at ``samples_per_step``. Runs in the
+    recorder process when there is one, so it takes only picklable arguments.
+    """
+    from swarmsim.recording import record_directory
+    from swarmsim.recording.motion import sample_ticks, tracks_from_samples
+    from swarmsim.vehicles.positions import sample_segments
+
+    tracks = None
+    if segments is not None:
+        ticks = sample_ticks(steps, samples_per_step)
+        tracks = tracks_from_samples(sample_segments(segments, ticks))
+    return record_directory(
+        out,
+        rrd,
+        replicate=replicate,
+        samples_per_step=samples_per_step,
+        spawn=spawn,
+        scenario=scenario,
+        tables=tables,
+        vehicle_tracks=tracks,
+    )
 
 
 def _report(summary: dict, out: Path, notes: list[str], files: list[str]) -> str:

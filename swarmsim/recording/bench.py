@@ -2,13 +2,15 @@
 
 The judged figure is measured the way a user meets it: ``swarmsim run SCENARIO --model
 vehicle`` with and without ``--rerun FILE.rrd``, each a fresh process, on a random 200-PP
-factory with 1,000 vehicles over 300 steps (physical mode). With ``--rerun`` the run samples
-vehicle positions 4 times a step instead of once, writes the larger ``positions.parquet``,
-imports rerun and records the results directory; all of that is the recording's cost.
-Each variant is run twice and the faster time kept (the machine is shared; the minimum is
-the least disturbed). Target: the recording adds at most 50% to the run's wall time.
+factory with 1,000 vehicles over 300 steps (physical mode). With ``--rerun`` the run forks a
+recorder process before it simulates (it imports rerun meanwhile), then samples the
+vehicles 4 times a step from their state segments, sends that and the tables to the
+recorder and waits for the .rrd; all of that is the recording's cost. Each variant is run
+twice and the faster time kept (the machine is shared; the minimum is the least
+disturbed). Target: the recording adds at most 50% to the run's wall time.
 
-Reported beside it, not judged: the time of ``record_directory`` alone in a warm process,
+Reported beside it, not judged: the time of ``record_directory`` of the run's directory in
+a warm process (what ``swarmsim rerun DIR`` does later),
 the time to import :mod:`swarmsim.recording` (rerun) into a process that has the simulator,
 the .rrd size, and a recording of 1,000 synthetic vehicles that needs no simulator.
 Each figure is a dict ``name, value, unit, target, ok, note``.
@@ -82,10 +84,12 @@ def _cli_seconds(args: list[str], repeats: int) -> tuple[float, float]:
 
 
 def _import_seconds() -> float:
-    """Time (s) to import swarmsim.recording into a process that has the simulator."""
+    """Time (s) to import the recording layer (rerun) into a process that has the simulator
+    (``swarmsim.recording`` itself loads its names lazily: its ``record`` module is the one
+    that imports rerun)."""
     code = (
         "import time, swarmsim.cli.main, swarmsim.vehicles\n"
-        "t = time.perf_counter(); import swarmsim.recording\n"
+        "t = time.perf_counter(); import swarmsim.recording.record\n"
         "print(time.perf_counter() - t)"
     )
     out = subprocess.run(
@@ -121,7 +125,7 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
             "recording/vehicle_run_with_rerun_s",
             rerun_s,
             "s",
-            note=f"the same with --rerun (positions at {SAMPLES_PER_STEP} per step, recorded)",
+            note=f"the same with --rerun (vehicles at {SAMPLES_PER_STEP} per step, recorded)",
         ),
         bench_row(
             "recording/vehicle_overhead_ratio",
@@ -129,25 +133,28 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
             "x run",
             target=f"<= {OVERHEAD_TARGET}",
             ok=bool(ratio <= OVERHEAD_TARGET),
-            note="(with --rerun - without) / without: sampling, import, recording, all included",
+            note="(with --rerun - without) / without: fork, sampling, recording, all included",
         ),
         bench_row(
             "recording/vehicle_overhead_ratio_cpu",
             (rerun_cpu - plain_cpu) / plain_cpu,
             "x run",
-            note=f"the same in CPU time ({plain_cpu:.2f} s -> {rerun_cpu:.2f} s), not judged",
+            note=f"the same in CPU time ({plain_cpu:.2f} s -> {rerun_cpu:.2f} s; the recorder's "
+            "import included), not judged",
         ),
         bench_row(
             "recording/vehicle_record_s",
             record_s,
             "s",
-            note="record_directory of that run alone, in a process with rerun imported",
+            note="swarmsim rerun DIR of that run (positions once a step, trips fill the ticks), "
+            "rerun imported",
         ),
         bench_row(
             "recording/import_s",
             _import_seconds(),
             "s",
-            note="import swarmsim.recording (rerun) after the simulator's modules",
+            note="import swarmsim.recording.record (rerun) after the simulator's modules; "
+            "the recorder process does it while the run simulates",
         ),
         bench_row("recording/vehicle_rrd_MB", rrd.stat().st_size / 1e6, "MB", note=what),
     ]

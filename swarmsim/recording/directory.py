@@ -24,6 +24,7 @@ from swarmsim.errors import ScenarioError
 from swarmsim.factory.factory import Factory
 from swarmsim.recording.events import disturbance_events
 from swarmsim.recording.inputs import RecordingError
+from swarmsim.recording.motion import VehicleTracks
 from swarmsim.recording.record import record_run
 from swarmsim.scenario.builtin import resolve_scenario
 from swarmsim.scenario.loader import load_scenario
@@ -43,14 +44,20 @@ def record_directory(
     samples_per_step: int = 4,
     spawn: bool = False,
     factory: Factory | None = None,
+    scenario: Scenario | None = None,
     tables: Mapping[str, pd.DataFrame] | None = None,
+    vehicle_tracks: VehicleTracks | None = None,
 ) -> Path:
     """Record replicate ``replicate`` of the run in ``result_dir`` to ``rrd_path``.
 
-    ``factory`` overrides the factory read from ``scenario.toml``. ``tables`` maps result
+    ``factory`` overrides the factory read from ``scenario.toml``; ``scenario``, the run's
+    scenario when the caller has it, stands for ``scenario.toml`` altogether (its factory,
+    unless ``factory`` is given, and its disturbances). ``tables`` maps result
     file names without ``.parquet`` (``trajectories``, ``routes``, ``positions``, ``trips``,
     ``events``) to frames already in memory, e.g. the ``result.tables()`` that ``swarmsim
-    run`` has just written: those files are then not read back. Sim time per step is
+    run`` has just written: those files are then not read back. ``vehicle_tracks`` are
+    vehicle positions already sampled at the recording's ticks (see :func:`record_run`);
+    ``positions.parquet`` is then not read. Sim time per step is
     ``summary["step_seconds"]`` when the summary has it, else 1 s.
     """
     root = Path(result_dir)
@@ -75,12 +82,16 @@ def record_directory(
 
     traj = table("trajectories", required=True)
     levels = levels_from_trajectories(traj, replicate, root / "trajectories.parquet")
-    if factory is None:
+    if scenario is not None:
+        factory = scenario.factory if factory is None else factory
+    elif factory is None:
         factory, scenario = load_factory(root, summary, levels[0])
     else:
         scenario = _find_scenario(root, summary)
     delays = _delays(design, factory, root / "summary.json")
-    frames = {name: _replicate_rows(table(name), replicate) for name in RESULT_TABLES[1:]}
+    wanted = [n for n in RESULT_TABLES[1:] if not (n == "positions" and vehicle_tracks is not None)]
+    frames = dict.fromkeys(RESULT_TABLES[1:])
+    frames.update({name: _replicate_rows(table(name), replicate) for name in wanted})
     events = _with_disturbances(frames["events"], scenario, steps)
     return record_run(
         rrd_path,
@@ -91,6 +102,7 @@ def record_directory(
         positions_frame=frames["positions"],
         trips_frame=frames["trips"],
         events_frame=events,
+        vehicle_tracks=vehicle_tracks,
         samples_per_step=samples_per_step,
         spawn=spawn,
         delays=delays,

@@ -42,6 +42,10 @@ class RecordingError(SwarmsimError, ValueError):
         self.source, self.key, self.value, self.allowed = source, key, value, allowed
         super().__init__(f"{source}: {key} = {value!r}: {allowed}")
 
+    def __reduce__(self):
+        # picklable with its fields (e.g. raised in a worker or recorder process)
+        return (type(self), (self.source, self.key, self.value, self.allowed))
+
 
 def check_levels(levels: Any, steps: Any, n_buffers: int) -> tuple[np.ndarray, int]:
     """``levels`` as a finite float ``(T+1, 2N)`` array and ``steps`` as the int ``T``."""

@@ -27,6 +27,7 @@ The recording samples motion at ``samples_per_step`` ticks per control step,
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -35,13 +36,18 @@ from swarmsim.recording.floor import FloorLayout
 from swarmsim.recording.inputs import RecordingError
 from swarmsim.recording.palette import STATE_CLASS
 
+if TYPE_CHECKING:
+    from swarmsim.vehicles.positions import PositionSamples
+
 __all__ = [
     "ON_SAMPLE_TOL_M",
     "TransitPoints",
     "VehicleTracks",
+    "check_tracks",
     "sample_ticks",
     "tick_steps",
     "tracks_from_positions",
+    "tracks_from_samples",
     "tracks_from_trips",
     "transit_points",
 ]
@@ -95,6 +101,48 @@ class TransitPoints:
     xy: np.ndarray
     state: np.ndarray
     lengths: np.ndarray
+
+
+def tracks_from_samples(samples: PositionSamples) -> VehicleTracks:
+    """Vehicle tracks from the vehicle level's in-memory position samples (taken at the
+    recording's ticks by :meth:`~swarmsim.vehicles.result.VehicleResult.position_samples`)."""
+    # imported here: a recording of the aggregate model needs nothing of the vehicle level
+    from swarmsim.vehicles.positions import POSITION_STATES
+
+    lookup = np.array([STATE_CLASS[name] for name in POSITION_STATES], dtype=np.uint16)
+    return VehicleTracks(
+        ids=np.asarray(samples.vehicles),
+        xy=np.stack([samples.x, samples.y], axis=-1).astype(np.float32),
+        state=lookup[np.asarray(samples.state)],
+    )
+
+
+def check_tracks(tracks: object, ticks: np.ndarray) -> VehicleTracks:
+    """``tracks`` if it is a :class:`VehicleTracks` sampled at ``ticks``: ``(S, V)`` states
+    and ``(S, V, 2)`` finite positions for ``S = len(ticks)``, unique ids, known states."""
+    src = "record_run"
+    if not isinstance(tracks, VehicleTracks):
+        raise RecordingError(src, "vehicle_tracks", type(tracks).__name__, "a VehicleTracks")
+    ids, xy, state = np.asarray(tracks.ids), np.asarray(tracks.xy), np.asarray(tracks.state)
+    want = (ticks.size, ids.size)
+    if ids.ndim != 1 or np.unique(ids).size != ids.size:
+        raise RecordingError(src, "vehicle_tracks.ids", ids.tolist()[:10], "unique vehicle ids")
+    if state.shape != want or xy.shape != (*want, 2):
+        raise RecordingError(
+            src,
+            "vehicle_tracks.xy.shape",
+            xy.shape,
+            f"{(*want, 2)} with state {want}: one row per tick ({ticks.size}), one column "
+            "per vehicle",
+        )
+    if not np.isfinite(xy).all():
+        raise RecordingError(src, "vehicle_tracks.xy", xy[~np.isfinite(xy)][0], "finite metres")
+    if state.size and (state.min() < 0 or state.max() >= len(STATE_CLASS)):
+        bad = state[(state < 0) | (state >= len(STATE_CLASS))][0]
+        raise RecordingError(
+            src, "vehicle_tracks.state", int(bad), f"class ids 0..{len(STATE_CLASS) - 1}"
+        )
+    return VehicleTracks(ids=ids, xy=xy.astype(np.float32), state=state.astype(np.uint16))
 
 
 def _state_ids(values: pd.Series, source: str) -> np.ndarray:

@@ -38,6 +38,8 @@ from swarmsim.recording.inputs import (
     check_series,
 )
 from swarmsim.recording.motion import (
+    VehicleTracks,
+    check_tracks,
     sample_ticks,
     tick_steps,
     tracks_from_positions,
@@ -66,6 +68,7 @@ def record_run(
     positions_frame: pd.DataFrame | None = None,
     trips_frame: pd.DataFrame | None = None,
     events_frame: pd.DataFrame | None = None,
+    vehicle_tracks: VehicleTracks | None = None,
     storage: np.ndarray | None = None,
     spread: np.ndarray | None = None,
     samples_per_step: int = 4,
@@ -97,6 +100,10 @@ def record_run(
         trips become events unless ``events_frame`` lists them already.
     events_frame:
         ``events.parquet`` rows (``time`` in steps, ``kind``, ``text``): the event log.
+    vehicle_tracks:
+        Vehicle level: positions already sampled at the recording's ``T * samples_per_step
+        + 1`` ticks (:func:`~swarmsim.recording.motion.tracks_from_samples`); drawn instead
+        of ``positions_frame`` / ``trips_frame`` (the trips still give lost dispatches).
     storage, spread:
         ``(T+1,)`` storage function V and spread; computed from ``levels`` when None
         (``V = 0.5 * sum_j (x_j - mean x)^2``, spread = population std of the 2N levels).
@@ -139,7 +146,9 @@ def record_run(
         frame = check_frame(routes_frame, "routes", ROUTE_COLUMNS)
         plan.u_c, plan.u_a = route_arrays(frame, steps, factory.n_routes)
     ticks = sample_ticks(steps, sps)
-    if positions_frame is not None and len(positions_frame):
+    if vehicle_tracks is not None:
+        plan.tracks = check_tracks(vehicle_tracks, ticks)
+    elif positions_frame is not None and len(positions_frame):
         trips = (
             check_frame(trips_frame, "trips", TRIP_COLUMNS)
             if trips_frame is not None and len(trips_frame)

@@ -9,62 +9,99 @@ The segments of a vehicle tile ``[0, T]``, so sampling needs no simulation event
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
 from swarmsim.vehicles.floor import BLOCKED
 
-__all__ = ["POSITION_STATES", "sample_positions"]
+__all__ = ["POSITION_STATES", "PositionSamples", "sample_positions", "sample_segments"]
 
 #: ``positions.parquet`` states; a vehicle waiting at a full buffer is ``loaded``.
 POSITION_STATES = ("idle", "loaded", "virtual", "empty", "broken")
 
 
-def sample_positions(segments: Sequence[np.ndarray], times: np.ndarray) -> pd.DataFrame:
-    """``time, vehicle, x, y, state, route`` for every vehicle at every time in ``times``.
+@dataclass(frozen=True)
+class PositionSamples:
+    """Every vehicle's position at every sample time, as dense arrays.
 
-    ``segments[v]`` is the ``(S, 8)`` segment array of vehicle ``v``, ordered by ``t0``.
-    Rows are ordered by time, then vehicle, as a viewer reads them; a vehicle without
-    segments has no rows. One ``searchsorted`` serves every vehicle: segment start times and
-    query times are both keyed ``rank * scale + t`` (``scale`` above every time), so the
-    segments of all vehicles form one sorted array and no Python loop runs per vehicle.
+    ``times`` ``(S,)`` control steps, ascending; ``vehicles`` ``(V,)`` vehicle ids, ascending;
+    ``x``, ``y`` ``(S, V)`` metres; ``state`` ``(S, V)`` codes into :data:`POSITION_STATES`;
+    ``route`` ``(S, V)`` the route of the state segment (0 off the routes).
+    """
+
+    times: np.ndarray
+    vehicles: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    state: np.ndarray
+    route: np.ndarray
+
+
+def sample_segments(segments: Sequence[np.ndarray], times: np.ndarray) -> PositionSamples:
+    """Sample the state segments of every vehicle at ``times`` (control steps).
+
+    ``segments[v]`` is the ``(S, 8)`` segment array of vehicle ``v``, ordered by ``t0``; a
+    vehicle without segments is left out. At time ``t`` a vehicle is on its last segment with
+    ``t0 <= t`` (its first one before that). Found without a loop over vehicles or times:
+    each segment is written, as its index into all segments, at the first sample time it
+    covers, and a running maximum down the time axis carries it to the later times (the
+    indices of one vehicle grow with ``t0``).
     """
     times = np.sort(np.asarray(times, dtype=float))
     vids = np.array([v for v, seg in enumerate(segments) if len(seg)], dtype=np.int64)
-    if vids.size == 0 or times.size == 0:
-        return _frame(
-            *(np.array([], dtype=d) for d in (float, np.int32, float, float, np.int64, np.int32))
+    n_t, n_v = times.size, vids.size
+    if n_v == 0 or n_t == 0:
+        empty = np.empty((n_t, n_v))
+        return PositionSamples(
+            times, vids, empty, empty.copy(), empty.astype(np.int64), empty.astype(np.int32)
         )
     segs = [np.asarray(segments[v], dtype=float) for v in vids]
     counts = np.array([len(seg) for seg in segs], dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
     cols = np.concatenate(segs).T.copy()  # (8, S): one contiguous row per field
     t0, t1 = cols[0], cols[1]
-    scale = float(np.ceil(max(times.max(), t0.max(), t1.max()) + 1.0))
-    n_v = len(vids)
-    seg_key = np.repeat(np.arange(n_v, dtype=float) * scale, counts) + t0
-    q_rank = np.tile(np.arange(n_v), len(times))
-    q_time = np.repeat(times, n_v)
-    idx = np.searchsorted(seg_key, np.tile(np.arange(n_v) * scale, len(times)) + q_time, "right")
-    idx -= 1
-    lo = starts[q_rank]
-    np.clip(idx, lo, lo + counts[q_rank] - 1, out=idx)
+    row = np.searchsorted(times, t0, side="left")  # first sample time with t >= t0
+    col = np.repeat(np.arange(n_v), counts)
+    seen = row < n_t
+    idx = np.full((n_t, n_v), -1, dtype=np.int64)
+    np.maximum.at(idx, (row[seen], col[seen]), np.flatnonzero(seen))
+    np.maximum.accumulate(idx, axis=0, out=idx)
+    np.maximum(idx, first[None, :], out=idx)  # before a vehicle's first segment: that one
     s0 = t0[idx]
     span = t1[idx] - s0
     with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(span > 0, (q_time - s0) / span, 1.0)
+        frac = np.where(span > 0, (times[:, None] - s0) / span, 1.0)
     np.clip(frac, 0.0, 1.0, out=frac)
     state = cols[2][idx].astype(np.int64)
     state[state == BLOCKED] = 1
     ax, ay = cols[4][idx], cols[5][idx]
+    return PositionSamples(
+        times=times,
+        vehicles=vids,
+        x=ax + (cols[6][idx] - ax) * frac,
+        y=ay + (cols[7][idx] - ay) * frac,
+        state=state,
+        route=cols[3][idx].astype(np.int32),
+    )
+
+
+def sample_positions(segments: Sequence[np.ndarray], times: np.ndarray) -> pd.DataFrame:
+    """``time, vehicle, x, y, state, route`` for every vehicle at every time in ``times``.
+
+    The rows of :func:`sample_segments`, ordered by time, then vehicle, as a viewer reads
+    them; a vehicle without segments has no rows.
+    """
+    s = sample_segments(segments, times)
+    n_t, n_v = s.x.shape
     return _frame(
-        q_time,
-        vids[q_rank].astype(np.int32),
-        ax + (cols[6][idx] - ax) * frac,
-        ay + (cols[7][idx] - ay) * frac,
-        state,
-        cols[3][idx].astype(np.int32),
+        np.repeat(s.times, n_v),
+        np.tile(s.vehicles, n_t).astype(np.int32),
+        s.x.ravel(),
+        s.y.ravel(),
+        s.state.ravel(),
+        s.route.ravel(),
     )
 
 

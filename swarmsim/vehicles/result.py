@@ -7,11 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from swarmsim.errors import SwarmsimError
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 from swarmsim.vehicles.config import VehicleConfig
 from swarmsim.vehicles.floor import KINDS, STATES
-from swarmsim.vehicles.positions import sample_positions
+from swarmsim.vehicles.positions import PositionSamples, sample_positions, sample_segments
 from swarmsim.vehicles.replicate import REASONS, ReplicateRun
 
 __all__ = ["VehicleResult"]
@@ -137,6 +138,23 @@ class VehicleResult:
         if parts:
             return pd.concat(parts, ignore_index=True)
         return sample_positions([], times).assign(replicate=np.int32(0))
+
+    def position_samples(self, replicate: int, times: np.ndarray) -> PositionSamples:
+        """Vehicle positions of detailed replicate ``replicate`` at ``times`` (control steps),
+        at any rate: the state segments are kept, not samples (e.g. the rerun recording
+        samples 4 times a step while ``positions.parquet`` keeps ``position_interval``)."""
+        return sample_segments(self.segments(replicate), times)
+
+    def segments(self, replicate: int) -> list[np.ndarray]:
+        """The state segments of each vehicle of detailed replicate ``replicate``: ``(S, 8)``
+        arrays ``t0, t1, state, route, ax, ay, bx, by`` (see :mod:`~swarmsim.vehicles.positions`)."""
+        for run in self._detailed():
+            if run.replicate == replicate:
+                return run.detail["segments"]
+        kept = [run.replicate for run in self._detailed()]
+        raise SwarmsimError(
+            f"replicate = {replicate}: no vehicle detail kept; detailed replicates: {kept}"
+        )
 
     def events(self) -> pd.DataFrame:
         """Detailed replicates: disturbances, breakdowns, repairs and lost dispatches."""

@@ -1,0 +1,151 @@
+"""A recorder process forked before a run, which imports rerun while the run is simulated.
+
+Importing rerun takes about half a second (hundreds of generated modules), as long as a
+vehicle-level run of 1,000 vehicles over 300 steps simulates. ``swarmsim run --rerun``
+therefore forks a recorder before it simulates: the child imports :mod:`swarmsim.recording`
+on another core while the parent simulates, then makes the one recording it is asked for
+and sends back its result or its exception. Threads would not help: an import holds the
+GIL, as does the simulation.
+
+A fork is made only where it is safe and pays: the ``fork`` start method exists (POSIX),
+the process runs a single Python thread (a fork copies only the calling thread, so a lock
+held by another thread would stay locked in the child for good), rerun is not imported yet
+(its native threads do not survive a fork, and there would be nothing left to gain) and
+more than one CPU is available to it. Otherwise :func:`start_recorder` returns None and the caller records in its
+own process; the recording is the same either way.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+import traceback
+from collections.abc import Callable
+from multiprocessing.connection import Connection
+from typing import Any, TypeVar
+
+__all__ = ["RecorderProcess", "can_fork_recorder", "start_recorder"]
+
+T = TypeVar("T")
+
+#: Seconds :meth:`RecorderProcess.close` waits for the child to leave before killing it.
+CLOSE_TIMEOUT_S = 5.0
+
+
+def _usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+def can_fork_recorder() -> bool:
+    """True when a recorder process may be forked from this process (module docstring)."""
+    return (
+        "fork" in mp.get_all_start_methods()
+        and threading.active_count() == 1
+        and "rerun" not in sys.modules
+        and _usable_cpus() > 1
+    )
+
+
+class RecorderProcess:
+    """A forked child that runs one function call at a time for its parent.
+
+    The child has every module its parent had at the fork, plus :mod:`swarmsim.recording`,
+    which it imports at once. :meth:`call` sends a function (pickled by reference, so any
+    module-level function of a module loaded in the parent) and its arguments, and returns
+    what it returns or raises what it raised. Use it as a context manager, or call
+    :meth:`close`; a parent that dies takes the child with it (its pipe closes).
+    """
+
+    def __init__(self, process: mp.process.BaseProcess, conn: Connection) -> None:
+        self._process, self._conn = process, conn
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    def call(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> T:
+        """``fn(*args, **kwargs)`` run in the child; blocks until it returns or raises."""
+        try:
+            self._conn.send((fn, args, kwargs))
+            status, payload = self._conn.recv()
+        except (EOFError, BrokenPipeError, ConnectionResetError):
+            code = self._process.exitcode
+            raise RuntimeError(
+                f"the recorder process ended unexpectedly (exit code {code})"
+            ) from None
+        if status == "ok":
+            return payload
+        if status == "error":
+            raise payload
+        raise RuntimeError(f"the recorder process failed:\n{payload}")
+
+    def close(self) -> None:
+        """Tell the child to leave and wait for it (killed after ``CLOSE_TIMEOUT_S``)."""
+        if self._process.is_alive():
+            with contextlib.suppress(OSError):  # BrokenPipeError: it has just gone
+                self._conn.send(None)
+            self._process.join(CLOSE_TIMEOUT_S)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join()
+        self._conn.close()
+
+    def __enter__(self) -> RecorderProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def start_recorder() -> RecorderProcess | None:
+    """Fork a :class:`RecorderProcess`, or None where :func:`can_fork_recorder` says no."""
+    if not can_fork_recorder():
+        return None
+    # Whatever the parent has buffered but not written would be written twice otherwise:
+    # the child flushes its copy of the buffers when it ends.
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    ctx = mp.get_context("fork")
+    parent_end, child_end = ctx.Pipe(duplex=True)
+    process = ctx.Process(target=_serve, args=(child_end, parent_end), daemon=True)
+    process.start()
+    child_end.close()
+    return RecorderProcess(process, parent_end)
+
+
+def _serve(conn: Connection, parent_end: Connection) -> None:
+    """The child: import the recording layer, then run calls until told to leave."""
+    parent_end.close()  # so that the parent's death reads as EOF here
+    # Ctrl-C reaches the whole process group; the parent handles it and closes the child.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    failed: BaseException | None = None
+    try:
+        import swarmsim.recording.directory  # noqa: F401  (rerun: why this process exists)
+    except Exception as exc:  # reported on the first call, where the parent can raise it
+        failed = exc
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        fn, args, kwargs = job
+        detail = ""
+        try:
+            if failed is not None:
+                raise failed
+            reply: tuple[str, Any] = ("ok", fn(*args, **kwargs))
+        except Exception as exc:
+            reply, detail = ("error", exc), traceback.format_exc()
+        try:
+            conn.send(reply)
+        except Exception:  # the result or the exception would not pickle
+            conn.send(("crash", detail or traceback.format_exc()))
