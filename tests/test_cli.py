@@ -134,6 +134,12 @@ def test_usage_errors_exit_2(tmp_path, capsys):
     assert main(["run", "paper/case-1", "-R", "0", "--out", str(tmp_path / "o")]) == 2
     assert "--replicates" in capsys.readouterr().err
     assert main(["run", "no/such-scenario"]) == 2
+    rrd = ["--rerun", str(tmp_path / "x.rrd")]
+    assert main(["run", "paper/case-1", *rrd, "--samples-per-step", "0"]) == 2
+    assert "--samples-per-step = 0: must be >= 1" in capsys.readouterr().err
+    assert main(["run", "paper/case-1", "-R", "2", *rrd, "--replicate", "2"]) == 2
+    assert "--replicate = 2: must be in 0..1" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "x.rrd").exists()
 
 
 def _listing(d: Path) -> dict[str, bytes]:

@@ -281,3 +281,22 @@ def test_run_with_rerun_records_the_same_in_a_forked_recorder(tmp_path, capsys):
         a, b = table(forked, entity, component), table(here, entity, component)
         assert a.num_rows > 0
         assert a.equals(b), entity
+
+
+def test_a_recording_that_fails_in_the_recorder_process_exits_2(tmp_path):
+    """With RERUN=off rerun writes nothing: the forked recorder's RecordingError reaches the
+    command, which exits 2 naming it; the run's results stay, no .rrd is left."""
+    import os
+    import subprocess
+    import sys
+
+    out, rrd = tmp_path / "res", tmp_path / "veh.rrd"
+    cli = [sys.executable, "-m", "swarmsim.cli.main", "run", "paper/case-2-3", "--model"]
+    cli += ["vehicle", "--steps", "20", "--out", str(out), "--rerun", str(rrd), "-q"]
+    run = subprocess.run(
+        cli, capture_output=True, text=True, timeout=300, env={**os.environ, "RERUN": "off"}
+    )
+    assert run.returncode == 2, run.stderr
+    assert "swarmsim: error: rerun: RERUN = 'off': unset (recording is disabled)" in run.stderr
+    assert (out / "trajectories.parquet").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]

@@ -7,7 +7,8 @@ on another core while the parent simulates, then makes the one recording it is a
 and sends back its result or its exception. Threads would not help: an import holds the
 GIL, as does the simulation.
 
-A fork is made only where it is safe and pays: the ``fork`` start method exists (POSIX),
+A fork is made only where it is safe and pays: on Linux (macOS has ``fork`` too, but its
+system libraries are not fork-safe, which is why Python defaults to ``spawn`` there),
 the process runs a single Python thread (a fork copies only the calling thread, so a lock
 held by another thread would stay locked in the child for good), rerun is not imported yet
 (its native threads do not survive a fork, and there would be nothing left to gain) and
@@ -46,7 +47,8 @@ def _usable_cpus() -> int:
 def can_fork_recorder() -> bool:
     """True when a recorder process may be forked from this process (module docstring)."""
     return (
-        "fork" in mp.get_all_start_methods()
+        sys.platform.startswith("linux")
+        and "fork" in mp.get_all_start_methods()
         and threading.active_count() == 1
         and "rerun" not in sys.modules
         and _usable_cpus() > 1
@@ -76,6 +78,7 @@ class RecorderProcess:
             self._conn.send((fn, args, kwargs))
             status, payload = self._conn.recv()
         except (EOFError, BrokenPipeError, ConnectionResetError):
+            self._process.join(CLOSE_TIMEOUT_S)  # its pipe closes a moment before it is reaped
             code = self._process.exitcode
             raise RuntimeError(
                 f"the recorder process ended unexpectedly (exit code {code})"

@@ -18,6 +18,7 @@ Each figure is a dict ``name, value, unit, target, ok, note``.
 
 from __future__ import annotations
 
+import os
 import resource
 import subprocess
 import sys
@@ -62,10 +63,15 @@ def bench_scenario_toml(size: int, fleet: int, steps: int, seed: int = 1) -> str
     )
 
 
-def _cli_seconds(args: list[str], repeats: int) -> tuple[float, float]:
+def _pin_to_one_cpu() -> None:
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+
+def _cli_seconds(args: list[str], repeats: int, one_cpu: bool = False) -> tuple[float, float]:
     """Fastest wall time and fastest CPU time (user + system, s) of ``python -m
     swarmsim.cli.main ARGS`` over ``repeats`` runs. CPU time is less disturbed by other
-    processes on a shared machine, but counts rerun's encoder threads in full."""
+    processes on a shared machine, but counts rerun's encoder threads and the recorder
+    process in full. ``one_cpu`` pins the process to one CPU (no recorder is forked then)."""
     wall = cpu = float("inf")
     for _ in range(repeats):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -75,6 +81,7 @@ def _cli_seconds(args: list[str], repeats: int) -> tuple[float, float]:
             check=True,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
+            preexec_fn=_pin_to_one_cpu if one_cpu else None,
         )
         wall = min(wall, time.perf_counter() - t0)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -107,6 +114,21 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
     rerun_s, rerun_cpu = _cli_seconds(
         [*base, "--out", str(tmp / "rec"), "--rerun", str(rrd)], repeats
     )
+    one_cpu = []
+    if hasattr(os, "sched_setaffinity"):
+        alone_s, _ = _cli_seconds([*base, "--out", str(tmp / "plain")], repeats, one_cpu=True)
+        alone_rec_s, _ = _cli_seconds(
+            [*base, "--out", str(tmp / "rec"), "--rerun", str(rrd)], repeats, one_cpu=True
+        )
+        one_cpu.append(
+            bench_row(
+                "recording/vehicle_overhead_ratio_one_cpu",
+                (alone_rec_s - alone_s) / alone_s,
+                "x run",
+                note=f"both runs pinned to one CPU ({alone_s:.2f} s -> {alone_rec_s:.2f} s): "
+                "no recorder fork, rerun imported in process; not judged",
+            )
+        )
     from swarmsim.recording import record_directory
 
     t0 = time.perf_counter()
@@ -142,6 +164,7 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
             note=f"the same in CPU time ({plain_cpu:.2f} s -> {rerun_cpu:.2f} s; the recorder's "
             "import included), not judged",
         ),
+        *one_cpu,
         bench_row(
             "recording/vehicle_record_s",
             record_s,
