@@ -130,3 +130,132 @@ def test_no_fork_where_it_is_unsafe_or_useless(setup, why):
     )
     assert run.returncode == 0, run.stderr
     assert run.stdout.split() == ["False", "None"], why
+
+
+def test_an_exception_that_does_not_unpickle_is_reported_with_its_traceback():
+    """An exception whose ``__init__`` needs other arguments pickles but cannot be rebuilt:
+    the parent gets the child's traceback, not a TypeError from unpickling."""
+    run = _python(
+        """
+        from swarmsim.recording.background import start_recorder
+
+        class Odd(Exception):
+            def __init__(self, a, b):
+                super().__init__(f"{a} and {b}")
+
+        def odd():
+            raise Odd("left", "right")
+
+        with start_recorder() as rec:
+            try:
+                rec.call(odd)
+            except RuntimeError as exc:
+                assert "recorder process failed" in str(exc), exc
+                assert "Odd: left and right" in str(exc), exc
+            else:
+                raise AssertionError("no error raised")
+        print("ok")
+        """
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split() == ["ok"]
+
+
+def test_ctrl_c_stops_the_recorder_at_once_and_leaves_no_partial_file(tmp_path):
+    """Ctrl-C while the child writes a file: the parent does not wait for it to finish
+    (it would write the file after the user gave up), and the partial file is removed."""
+    run = _python(
+        f"""
+        import signal, time
+        from pathlib import Path
+        from swarmsim.recording.background import CLOSE_TIMEOUT_S, start_recorder
+
+        d = Path({str(tmp_path)!r})
+
+        def slow_write(target):
+            from swarmsim.io import atomic_path
+
+            with atomic_path(target) as tmp:
+                tmp.write_text("half a recording")
+                time.sleep(60)
+
+        fired = []
+
+        def ctrl_c_once_writing(*_):
+            if any(d.iterdir()):  # the child is inside atomic_path
+                signal.setitimer(signal.ITIMER_REAL, 0)
+                fired.append(time.perf_counter())
+                raise KeyboardInterrupt
+
+        signal.signal(signal.SIGALRM, ctrl_c_once_writing)
+        rec = start_recorder()
+        try:
+            with rec:
+                signal.setitimer(signal.ITIMER_REAL, 0.05, 0.05)
+                rec.call(slow_write, d / "run.rrd")
+        except KeyboardInterrupt:
+            pass  # __exit__ has run: the child is reaped
+        waited = time.perf_counter() - fired[0]
+        print(rec._process.exitcode, sorted(p.name for p in d.iterdir()), waited < CLOSE_TIMEOUT_S / 5)
+        """
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split() == ["143", "[]", "True"], run.stdout
+
+
+def test_the_recorder_dies_with_its_parent(tmp_path):
+    """A parent killed outright (SIGKILL: no cleanup) while the child is busy: the kernel
+    stops the child (PR_SET_PDEATHSIG), instead of letting it finish and write for nobody."""
+    import os
+    import signal
+    import time
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux only")
+    flag = tmp_path / "busy"
+    parent = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            textwrap.dedent(
+                f"""
+                import os, time
+                from pathlib import Path
+                from swarmsim.recording.background import start_recorder
+
+                def busy():
+                    Path({str(flag)!r}).write_text(str(os.getpid()))
+                    time.sleep(60)
+
+                with start_recorder() as rec:
+                    rec.call(busy)
+                """
+            ),
+        ]
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not (flag.exists() and flag.read_text()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        child = int(flag.read_text())
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(10)
+
+        def gone() -> bool:
+            try:
+                with open(f"/proc/{child}/stat") as fh:
+                    return fh.read().rsplit(")", 1)[1].split()[0] == "Z"  # reaped soon
+            except FileNotFoundError:
+                return True
+
+        deadline = time.monotonic() + 5
+        while not gone() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        still = not gone()
+        if still:
+            os.kill(child, signal.SIGKILL)  # the process this test started
+        assert not still, "the recorder outlived its parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()

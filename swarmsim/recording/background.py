@@ -12,15 +12,24 @@ system libraries are not fork-safe, which is why Python defaults to ``spawn`` th
 the process runs a single Python thread (a fork copies only the calling thread, so a lock
 held by another thread would stay locked in the child for good), rerun is not imported yet
 (its native threads do not survive a fork, and there would be nothing left to gain) and
-more than one CPU is available to it. Otherwise :func:`start_recorder` returns None and the caller records in its
-own process; the recording is the same either way.
+more than one CPU is available to it. Otherwise :func:`start_recorder` returns None and the
+caller records in its own process; the recording is the same either way.
+
+The child never outlives what it serves: it ignores Ctrl-C (which reaches the whole process
+group; the parent handles it), leaves when its parent closes it, is stopped at once when
+the parent leaves its ``with`` block on an exception (Ctrl-C included), and on Linux is sent
+SIGTERM by the kernel when the parent dies (``PR_SET_PDEATHSIG``). SIGTERM makes it raise
+SystemExit, so a recording it was writing is removed by :func:`swarmsim.io.atomic_path`
+rather than left half-written or finished after the user gave up on it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import sys
 import threading
@@ -35,6 +44,9 @@ T = TypeVar("T")
 
 #: Seconds :meth:`RecorderProcess.close` waits for the child to leave before killing it.
 CLOSE_TIMEOUT_S = 5.0
+
+#: ``prctl`` option: the signal the kernel sends this process when its parent dies (Linux).
+_PR_SET_PDEATHSIG = 1
 
 
 def _usable_cpus() -> int:
@@ -62,7 +74,7 @@ class RecorderProcess:
     which it imports at once. :meth:`call` sends a function (pickled by reference, so any
     module-level function of a module loaded in the parent) and its arguments, and returns
     what it returns or raises what it raised. Use it as a context manager, or call
-    :meth:`close`; a parent that dies takes the child with it (its pipe closes).
+    :meth:`close`; a parent that dies takes the child with it (module docstring).
     """
 
     def __init__(self, process: mp.process.BaseProcess, conn: Connection) -> None:
@@ -76,35 +88,45 @@ class RecorderProcess:
         """``fn(*args, **kwargs)`` run in the child; blocks until it returns or raises."""
         try:
             self._conn.send((fn, args, kwargs))
-            status, payload = self._conn.recv()
+            reply = self._conn.recv_bytes()
         except (EOFError, BrokenPipeError, ConnectionResetError):
             self._process.join(CLOSE_TIMEOUT_S)  # its pipe closes a moment before it is reaped
             code = self._process.exitcode
             raise RuntimeError(
                 f"the recorder process ended unexpectedly (exit code {code})"
             ) from None
+        try:
+            status, payload = pickle.loads(reply)
+        except Exception as exc:  # e.g. an exception whose __init__ takes other arguments
+            raise RuntimeError(f"the recorder process's reply could not be read: {exc!r}") from None
         if status == "ok":
             return payload
         if status == "error":
             raise payload
         raise RuntimeError(f"the recorder process failed:\n{payload}")
 
-    def close(self) -> None:
-        """Tell the child to leave and wait for it (killed after ``CLOSE_TIMEOUT_S``)."""
+    def close(self, wait: bool = True) -> None:
+        """Tell the child to leave and wait for it; with ``wait=False`` stop it at once
+        (SIGTERM: whatever it was doing is abandoned and its partial file removed). Killed
+        if it has not left after ``CLOSE_TIMEOUT_S``; always reaped."""
         if self._process.is_alive():
-            with contextlib.suppress(OSError):  # BrokenPipeError: it has just gone
-                self._conn.send(None)
+            if wait:
+                with contextlib.suppress(OSError):  # BrokenPipeError: it has just gone
+                    self._conn.send(None)
+            else:
+                self._process.terminate()
             self._process.join(CLOSE_TIMEOUT_S)
             if self._process.is_alive():
                 self._process.kill()
-                self._process.join()
+        self._process.join()
         self._conn.close()
 
     def __enter__(self) -> RecorderProcess:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        # On an error or Ctrl-C the child's work is not wanted: do not wait for it to finish.
+        self.close(wait=exc_type is None)
 
 
 def start_recorder() -> RecorderProcess | None:
@@ -117,17 +139,31 @@ def start_recorder() -> RecorderProcess | None:
         stream.flush()
     ctx = mp.get_context("fork")
     parent_end, child_end = ctx.Pipe(duplex=True)
-    process = ctx.Process(target=_serve, args=(child_end, parent_end), daemon=True)
+    process = ctx.Process(target=_serve, args=(child_end, parent_end, os.getpid()), daemon=True)
     process.start()
     child_end.close()
     return RecorderProcess(process, parent_end)
 
 
-def _serve(conn: Connection, parent_end: Connection) -> None:
+def _leave(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)  # unwinds: finally blocks run, partial files are removed
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask the kernel for SIGTERM when the parent dies (Linux; best effort elsewhere)."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+    if os.getppid() != parent_pid:  # it died before the request was made
+        raise SystemExit(128 + signal.SIGTERM)
+
+
+def _serve(conn: Connection, parent_end: Connection, parent_pid: int) -> None:
     """The child: import the recording layer, then run calls until told to leave."""
     parent_end.close()  # so that the parent's death reads as EOF here
     # Ctrl-C reaches the whole process group; the parent handles it and closes the child.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _leave)
+    _die_with_parent(parent_pid)
     failed: BaseException | None = None
     try:
         import swarmsim.recording.directory  # noqa: F401  (rerun: why this process exists)
@@ -141,14 +177,26 @@ def _serve(conn: Connection, parent_end: Connection) -> None:
         if job is None:
             return
         fn, args, kwargs = job
-        detail = ""
         try:
             if failed is not None:
                 raise failed
-            reply: tuple[str, Any] = ("ok", fn(*args, **kwargs))
+            data = _dumps(("ok", fn(*args, **kwargs)))
         except Exception as exc:
-            reply, detail = ("error", exc), traceback.format_exc()
+            # checked both ways: an exception that pickles may still not unpickle
+            data = _dumps(("error", exc), check=True, detail=traceback.format_exc())
         try:
-            conn.send(reply)
-        except Exception:  # the result or the exception would not pickle
-            conn.send(("crash", detail or traceback.format_exc()))
+            conn.send_bytes(data)
+        except OSError:  # BrokenPipeError: the parent has gone, nobody to tell
+            return
+
+
+def _dumps(reply: tuple[str, Any], check: bool = False, detail: str = "") -> bytes:
+    """``reply`` pickled; a ``("crash", traceback)`` reply instead if it does not pickle
+    (or, with ``check``, does not unpickle)."""
+    try:
+        data = pickle.dumps(reply)
+        if check:
+            pickle.loads(data)
+    except Exception:
+        return pickle.dumps(("crash", detail + traceback.format_exc()))
+    return data
