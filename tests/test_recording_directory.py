@@ -225,3 +225,49 @@ def test_tables_in_memory_are_used_instead_of_the_files(result_dir, tmp_path):
     assert from_disk[5] == level(0, 5, 1, "input")
     with pytest.raises(RecordingError, match="tables"):
         record_directory(result_dir, tmp_path / "bad.rrd", tables={"trajectory": traj})
+
+
+@pytest.mark.parametrize("name", ["trajectories", "routes"])
+def test_a_corrupt_result_file_is_an_error_naming_it(result_dir, tmp_path, name):
+    (result_dir / f"{name}.parquet").write_bytes(b"not parquet")
+    with pytest.raises(RecordingError) as err:
+        record_directory(result_dir, tmp_path / "r.rrd")
+    assert (err.value.source, err.value.key) == (str(result_dir / f"{name}.parquet"), "parquet")
+    assert not (tmp_path / "r.rrd").exists()
+
+
+def test_a_bad_column_is_reported_against_the_file_it_came_from(result_dir, tmp_path):
+    """record_run names its frames ("routes"); read from a directory, the file is named."""
+    routes = pd.read_parquet(result_dir / "routes.parquet")
+    routes.drop(columns="u_c").to_parquet(result_dir / "routes.parquet")
+    with pytest.raises(RecordingError) as err:
+        record_directory(result_dir, tmp_path / "r.rrd")
+    assert (err.value.source, err.value.key) == (str(result_dir / "routes.parquet"), "columns")
+    # the same frame given in memory keeps record_run's name for it
+    with pytest.raises(RecordingError) as err:
+        record_directory(
+            result_dir, tmp_path / "r.rrd", tables={"routes": routes.drop(columns="u_c")}
+        )
+    assert err.value.source == "routes"
+
+
+def test_many_replicates_are_listed_as_a_range(result_dir, tmp_path):
+    traj = pd.read_parquet(result_dir / "trajectories.parquet")
+    many = pd.concat([traj.assign(replicate=r) for r in range(30)], ignore_index=True)
+    many.to_parquet(result_dir / "trajectories.parquet")
+    with pytest.raises(
+        RecordingError, match=r"replicate = 30: one of the replicates in the file: 0\.\.29$"
+    ):
+        record_directory(result_dir, tmp_path / "r.rrd", replicate=30)
+
+
+def test_an_unusable_target_is_an_error_before_anything_is_read(result_dir, tmp_path, capsys):
+    (tmp_path / "a_dir").mkdir()
+    (tmp_path / "a_file").write_text("")
+    for target, why in [("a_dir", "not a directory"), ("a_file/x.rrd", "a_file is a file")]:
+        with pytest.raises(RecordingError, match=why) as err:
+            record_directory(result_dir, tmp_path / target)
+        assert (err.value.source, err.value.key) == ("record_directory", "rrd_path")
+        assert main(["rerun", str(result_dir), "--out", str(tmp_path / target)]) == 2
+        assert f"swarmsim rerun: --out = '{tmp_path / target}'" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_dir", "a_file", "res"]

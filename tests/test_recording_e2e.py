@@ -300,3 +300,14 @@ def test_a_recording_that_fails_in_the_recorder_process_exits_2(tmp_path):
     assert "swarmsim: error: rerun: RERUN = 'off': unset (recording is disabled)" in run.stderr
     assert (out / "trajectories.parquet").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+def test_an_unusable_rerun_target_is_refused_before_the_run(tmp_path, capsys):
+    """`--rerun` naming a directory, or a path under a file, fails at once (exit 2), not
+    after the whole simulation; nothing is written."""
+    (tmp_path / "a_file").write_text("")
+    for target in (tmp_path, tmp_path / "a_file" / "x.rrd"):
+        args = ["run", "paper/case-1", "--out", str(tmp_path / "res"), "--rerun", str(target)]
+        assert main(args) == 2
+        assert f"swarmsim run: --rerun = '{target}'" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]

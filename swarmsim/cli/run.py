@@ -22,6 +22,7 @@ from swarmsim.cli.common import (
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
 from swarmsim.recording.background import RecorderProcess, start_recorder
+from swarmsim.recording.inputs import check_rrd_target
 
 __all__ = ["register", "run"]
 
@@ -105,6 +106,8 @@ def _check(args: argparse.Namespace) -> None:
         raise SwarmsimError(f"--replicate = {args.replicate}: must be in 0..{args.replicates - 1}")
     if args.samples_per_step < 1:
         raise SwarmsimError(f"--samples-per-step = {args.samples_per_step}: must be >= 1")
+    if args.rerun is not None:  # before the simulation, not after it
+        check_rrd_target(args.rerun, "swarmsim run", "--rerun")
 
 
 #: A run whose stock levels alone would take more than this share of the machine's memory
@@ -210,6 +213,7 @@ def _run(args: argparse.Namespace, scenario, out: Path, recorder: RecorderProces
         # travel to the recorder process); the vehicles are sampled from their state
         # segments at the recording's rate, whatever interval positions.parquet has.
         r = args.replicate
+        segments = result.segments(r) if hasattr(result, "segments") else None
         job = {
             "replicate": r,
             "samples_per_step": args.samples_per_step,
@@ -218,9 +222,10 @@ def _run(args: argparse.Namespace, scenario, out: Path, recorder: RecorderProces
             "tables": {
                 k: v[v["replicate"] == r] if "replicate" in v.columns else v
                 for k, v in tables.items()
-                if isinstance(v, pd.DataFrame)
+                # positions are not drawn when the segments are: not sent to the recorder
+                if isinstance(v, pd.DataFrame) and not (k == "positions" and segments is not None)
             },
-            "segments": result.segments(r) if hasattr(result, "segments") else None,
+            "segments": segments,
             "steps": steps,
         }
         if recorder is not None:

@@ -19,11 +19,13 @@ from typing import Any
 import networkx as nx
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from swarmsim.errors import ScenarioError
 from swarmsim.factory.factory import Factory
 from swarmsim.recording.events import disturbance_events
-from swarmsim.recording.inputs import RecordingError
+from swarmsim.recording.inputs import RecordingError, check_rrd_target
 from swarmsim.recording.motion import VehicleTracks
 from swarmsim.recording.record import record_run
 from swarmsim.scenario.builtin import resolve_scenario
@@ -60,6 +62,7 @@ def record_directory(
     ``positions.parquet`` is then not read. Sim time per step is
     ``summary["step_seconds"]`` when the summary has it, else 1 s.
     """
+    check_rrd_target(rrd_path, "record_directory", "rrd_path")  # before reading anything
     root = Path(result_dir)
     if not root.is_dir():
         raise RecordingError(str(root), "result_dir", str(root), "an existing results directory")
@@ -78,7 +81,8 @@ def record_directory(
     def table(name: str, required: bool = False) -> pd.DataFrame | None:
         if name in given:
             return given[name]
-        return _read(root / f"{name}.parquet", required=required)
+        # only the recorded replicate's rows are read (a file may hold thousands)
+        return _read(root / f"{name}.parquet", required=required, replicate=replicate)
 
     traj = table("trajectories", required=True)
     levels = levels_from_trajectories(traj, replicate, root / "trajectories.parquet")
@@ -93,22 +97,29 @@ def record_directory(
     frames = dict.fromkeys(RESULT_TABLES[1:])
     frames.update({name: _replicate_rows(table(name), replicate) for name in wanted})
     events = _with_disturbances(frames["events"], scenario, steps)
-    return record_run(
-        rrd_path,
-        factory=factory,
-        levels=levels,
-        steps=steps,
-        routes_frame=frames["routes"],
-        positions_frame=frames["positions"],
-        trips_frame=frames["trips"],
-        events_frame=events,
-        vehicle_tracks=vehicle_tracks,
-        samples_per_step=samples_per_step,
-        spawn=spawn,
-        delays=delays,
-        step_seconds=float(summary.get("step_seconds", 1.0)),
-        name=f"{summary.get('scenario', factory.name)} (replicate {replicate})",
-    )
+    try:
+        return record_run(
+            rrd_path,
+            factory=factory,
+            levels=levels,
+            steps=steps,
+            routes_frame=frames["routes"],
+            positions_frame=frames["positions"],
+            trips_frame=frames["trips"],
+            events_frame=events,
+            vehicle_tracks=vehicle_tracks,
+            samples_per_step=samples_per_step,
+            spawn=spawn,
+            delays=delays,
+            step_seconds=float(summary.get("step_seconds", 1.0)),
+            name=f"{summary.get('scenario', factory.name)} (replicate {replicate})",
+        )
+    except RecordingError as exc:
+        if exc.source in RESULT_TABLES and exc.source not in given:
+            # record_run names a frame ("trips"); here it came from a file: name the file
+            file = str(root / f"{exc.source}.parquet")
+            raise RecordingError(file, exc.key, exc.value, exc.allowed) from None
+        raise
 
 
 def levels_from_trajectories(
@@ -121,9 +132,11 @@ def levels_from_trajectories(
             raise RecordingError(src, "columns", sorted(frame.columns), f"must include {col}")
     rows = frame[frame["replicate"] == replicate]
     if rows.empty:
-        have = sorted(pd.unique(frame["replicate"]).tolist())
         raise RecordingError(
-            src, "replicate", replicate, f"one of the replicates in the file: {have[:10]}"
+            src,
+            "replicate",
+            replicate,
+            f"one of the replicates in the file: {_listed(frame['replicate'])}",
         )
     buffer = rows["buffer"].astype(str)
     if not buffer.isin(("input", "output")).all():
@@ -185,6 +198,14 @@ def load_factory(
     return factory, scenario
 
 
+def _listed(replicates: pd.Series) -> str:
+    """The replicates of a file, short: ``0..1999`` when they run without a gap."""
+    have = sorted(int(r) for r in pd.unique(replicates))
+    if have and have == list(range(have[0], have[-1] + 1)) and len(have) > 3:
+        return f"{have[0]}..{have[-1]}"
+    return str(have[:10]) + (f" and {len(have) - 10} more" if len(have) > 10 else "")
+
+
 def _labels(routes) -> list[list[str]]:
     return [[str(p) for p in r] for r in routes]
 
@@ -215,14 +236,34 @@ def _read_summary(path: Path) -> dict[str, Any]:
         raise RecordingError(str(path), "json", str(exc), "valid JSON") from None
 
 
-def _read(path: Path, required: bool = False) -> pd.DataFrame | None:
+def _read(path: Path, required: bool = False, replicate: int | None = None) -> pd.DataFrame | None:
+    """A result file as a frame (None when absent and not ``required``); with ``replicate``,
+    only that replicate's rows when the file has a ``replicate`` column, and for a required
+    file without them a RecordingError listing the replicates it has."""
     if not path.is_file():
         if required:
             raise RecordingError(
                 str(path.parent), path.name, None, "a results directory with this file"
             )
         return None
-    return pd.read_parquet(path)
+    try:
+        has_replicate = "replicate" in pq.read_schema(path).names
+        if replicate is None or not has_replicate:
+            return pd.read_parquet(path)
+        frame = pd.read_parquet(path, filters=[("replicate", "==", int(replicate))])
+        if required and frame.empty:
+            have = pd.read_parquet(path, columns=["replicate"])["replicate"]
+            raise RecordingError(
+                str(path),
+                "replicate",
+                replicate,
+                f"one of the replicates in the file: {_listed(have)}",
+            )
+        return frame
+    except (pa.ArrowException, OSError) as exc:
+        raise RecordingError(
+            str(path), "parquet", str(exc).split("\n")[0], "a parquet file written by swarmsim"
+        ) from None
 
 
 def _replicate_rows(frame: pd.DataFrame | None, replicate: int) -> pd.DataFrame | None:

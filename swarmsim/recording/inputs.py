@@ -6,7 +6,9 @@ Every check raises :class:`RecordingError` naming the source (a file or argument
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,6 +25,7 @@ __all__ = [
     "RecordingError",
     "check_frame",
     "check_levels",
+    "check_rrd_target",
     "check_series",
     "one_replicate",
 ]
@@ -45,6 +48,30 @@ class RecordingError(SwarmsimError, ValueError):
     def __reduce__(self):
         # picklable with its fields (e.g. raised in a worker or recorder process)
         return (type(self), (self.source, self.key, self.value, self.allowed))
+
+
+def check_rrd_target(path: str | os.PathLike, source: str, key: str) -> Path:
+    """``path`` as a Path if a recording can be written there: not a directory, under a
+    writable directory (missing directories on the way are created when writing).
+
+    Checked before a run simulates (``swarmsim run --rerun``), so that a bad path costs
+    nothing, and again by :func:`~swarmsim.recording.record.record_run`.
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise RecordingError(source, key, str(target), "a file path for the .rrd, not a directory")
+    parent = target.absolute().parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise RecordingError(
+            source, key, str(target), f"a path under a directory ({parent} is a file)"
+        )
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RecordingError(
+            source, key, str(target), f"a path under a writable directory ({parent} is not)"
+        )
+    return target
 
 
 def check_levels(levels: Any, steps: Any, n_buffers: int) -> tuple[np.ndarray, int]:

@@ -35,6 +35,7 @@ from swarmsim.recording.inputs import (
     RecordingError,
     check_frame,
     check_levels,
+    check_rrd_target,
     check_series,
 )
 from swarmsim.recording.motion import (
@@ -124,6 +125,7 @@ def record_run(
     moving point sampled at time ``tau`` (steps) is logged at ``step = ceil(tau)``, so on the
     ``step`` timeline the viewer shows positions at exactly ``x(step)``.
     """
+    target = check_rrd_target(rrd_path, "record_run", "rrd_path")
     levels, steps = check_levels(levels, steps, factory.n_buffers)
     if (
         isinstance(samples_per_step, bool)
@@ -182,8 +184,12 @@ def record_run(
             np.nan_to_num(plan.u_a), route_delays, ticks, sps, plan.layout
         )
     plan.events = _events(events_frame, trips_frame, steps)
-    target = Path(rrd_path)
-    _write(plan, target, name or factory.name)
+    try:
+        _write(plan, target, name or factory.name)
+    except OSError as exc:  # e.g. a full disk, or a directory that became read-only
+        raise RecordingError(
+            "record_run", "rrd_path", str(target), f"a writable file path ({exc})"
+        ) from exc
     if spawn:
         open_viewer(target)
     return target
