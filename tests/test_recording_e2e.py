@@ -254,7 +254,7 @@ def test_swarmsim_rerun_of_positions_sampled_once_a_step(tmp_path):
 def test_run_with_rerun_records_the_same_in_a_forked_recorder(tmp_path, capsys):
     """`swarmsim run --rerun` in a fresh process forks the recorder (rerun is imported while
     the run simulates); in this test process, which has rerun imported, it records in
-    process. Both recordings hold the same buffers, vehicle positions and events."""
+    process. Both recordings hold the same content, entity by entity."""
     import subprocess
     import sys
 
@@ -272,15 +272,32 @@ def test_run_with_rerun_records_the_same_in_a_forked_recorder(tmp_path, capsys):
     assert "made in a recorder process forked before the simulation" in run.stdout
     assert main([*args, "--out", str(tmp_path / "b"), "--rerun", str(here)]) == 0
     assert "made in this process" in capsys.readouterr().out
-    for entity, component in [
-        ("/buffers/pp4/output", "Scalars:scalars"),
-        ("/factory/floor/vehicles", "Points2D:positions"),
-        ("/factory/floor/vehicles", "Points2D:class_ids"),
-        ("/events", "TextLog:text"),
-    ]:
-        a, b = table(forked, entity, component), table(here, entity, component)
-        assert a.num_rows > 0
-        assert a.equals(b), entity
+    a, b = recorded_content(forked), recorded_content(here)
+    assert a.keys() == b.keys()
+    for key in ("/buffers/pp4/output", "/factory/floor/vehicles", "/events", "/routes/u_c"):
+        assert any(k[0] == key for k in a), key  # the comparison covers these
+    # every entity and component the same, but the wall-clock start of the recording
+    differ = [k for k in a if not a[k].equals(b[k])]
+    assert differ == [("/__properties", True, "RecordingInfo:start_time")]
+
+
+def recorded_content(path) -> dict[tuple[str, bool, str], pa.Table]:
+    """Every ``(entity, is_static, component)`` of a recording as one Arrow table with its
+    time columns, sorted by ``sim_time`` (rerun's row ids left out: they differ per run)."""
+    parts: dict[tuple[str, bool, str], list[pa.Table]] = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        times = [n for n in ("step", "sim_time") if n in batch.schema.names]
+        for name in batch.schema.names:
+            if name in times or name.startswith("rerun.controls"):
+                continue
+            key = (chunk.entity_path, chunk.is_static, name)
+            parts.setdefault(key, []).append(pa.Table.from_batches([batch.select([*times, name])]))
+    out = {}
+    for key, tables in parts.items():
+        t = pa.concat_tables(tables)
+        out[key] = t.sort_by("sim_time") if "sim_time" in t.column_names else t
+    return out
 
 
 def test_a_recording_that_fails_in_the_recorder_process_exits_2(tmp_path):

@@ -84,3 +84,10 @@ def test_position_samples_of_a_replicate_without_detail_is_an_error():
     assert res.position_samples(0, np.arange(6.0)).x.shape[0] == 6
     with pytest.raises(SwarmsimError, match=r"replicate = 1: no vehicle detail.*\[0\]"):
         res.position_samples(1, np.arange(6.0))
+
+
+def test_segment_state_codes_are_position_state_codes():
+    """The segments' state codes are used as POSITION_STATES codes without a lookup (only
+    ``blocked`` is mapped, to ``loaded``): the two tuples must agree name by name."""
+    assert STATES[: len(POSITION_STATES)] == POSITION_STATES
+    assert STATES[BLOCKED] == "blocked" and len(POSITION_STATES) <= BLOCKED

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from swarmsim.vehicles.floor import BLOCKED
+from swarmsim.vehicles.floor import BLOCKED, S_LOADED
 
 __all__ = ["POSITION_STATES", "PositionSamples", "sample_positions", "sample_segments"]
 
@@ -75,7 +75,7 @@ def sample_segments(segments: Sequence[np.ndarray], times: np.ndarray) -> Positi
         frac = np.where(span > 0, (times[:, None] - s0) / span, 1.0)
     np.clip(frac, 0.0, 1.0, out=frac)
     state = cols[2][idx].astype(np.int64)
-    state[state == BLOCKED] = 1
+    state[state == BLOCKED] = S_LOADED  # waiting at a full buffer, still loaded
     ax, ay = cols[4][idx], cols[5][idx]
     return PositionSamples(
         times=times,
