@@ -5,9 +5,10 @@ vehicle`` with and without ``--rerun FILE.rrd``, each a fresh process, on a rand
 factory with 1,000 vehicles over 300 steps (physical mode). With ``--rerun`` the run forks a
 recorder process before it simulates (it imports rerun meanwhile), then samples the
 vehicles 4 times a step from their state segments, sends that and the tables to the
-recorder and waits for the .rrd; all of that is the recording's cost. Each variant is run
-twice and the faster time kept (the machine is shared; the minimum is the least
-disturbed). Target: the recording adds at most 50% to the run's wall time.
+recorder and waits for the .rrd; all of that is the recording's cost. The two variants take
+turns, twice each, and each one's faster time is kept (the machine is shared; the minimum is
+the least disturbed, and taking turns spreads a change of load over both). Target: the
+recording adds at most 50% to the run's wall time.
 
 Reported beside it, not judged: the time of ``record_directory`` of the run's directory in
 a warm process (what ``swarmsim rerun DIR`` does later),
@@ -67,27 +68,39 @@ def _pin_to_one_cpu() -> None:
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
 
-def _cli_seconds(args: list[str], repeats: int, one_cpu: bool = False) -> tuple[float, float]:
-    """Fastest wall time and fastest CPU time (user + system, s) of ``python -m
-    swarmsim.cli.main ARGS`` over ``repeats`` runs. CPU time is less disturbed by other
-    processes on a shared machine, but counts rerun's encoder threads and the recorder
-    process in full. ``one_cpu`` pins the process to one CPU (no recorder is forked then)."""
-    wall = cpu = float("inf")
+def _cli_run(args: list[str], one_cpu: bool = False) -> tuple[float, float]:
+    """Wall time and CPU time (user + system, s, the process and its reaped children) of
+    one ``python -m swarmsim.cli.main ARGS``; ``one_cpu`` pins it to one CPU (no recorder
+    is forked then). CPU time is less disturbed by other processes on a shared machine, but
+    counts rerun's encoder threads and the recorder process in full."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-m", "swarmsim.cli.main", *args],
+        check=True,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        preexec_fn=_pin_to_one_cpu if one_cpu else None,
+    )
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def _cli_seconds(
+    variants: dict[str, list[str]], repeats: int, one_cpu: bool = False
+) -> dict[str, tuple[float, float, list[float]]]:
+    """Per variant: fastest wall time, fastest CPU time and every wall time (s) over
+    ``repeats`` rounds. The variants take turns within each round, so that a change of load
+    on a shared machine hits them alike instead of one variant's whole block."""
+    walls: dict[str, list[float]] = {name: [] for name in variants}
+    cpus: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(repeats):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.perf_counter()
-        subprocess.run(
-            [sys.executable, "-m", "swarmsim.cli.main", *args],
-            check=True,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            preexec_fn=_pin_to_one_cpu if one_cpu else None,
-        )
-        wall = min(wall, time.perf_counter() - t0)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        used = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        cpu = min(cpu, used)
-    return wall, cpu
+        for name, args in variants.items():
+            wall, cpu = _cli_run(args, one_cpu)
+            walls[name].append(wall)
+            cpus[name].append(cpu)
+    return {name: (min(walls[name]), min(cpus[name]), walls[name]) for name in variants}
 
 
 def _import_seconds() -> float:
@@ -109,17 +122,17 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
     scenario = tmp / "bench.toml"
     scenario.write_text(bench_scenario_toml(size, fleet, steps))
     base = ["run", str(scenario), "--model", "vehicle", "-q"]
-    plain_s, plain_cpu = _cli_seconds([*base, "--out", str(tmp / "plain")], repeats)
     rrd = tmp / "run.rrd"
-    rerun_s, rerun_cpu = _cli_seconds(
-        [*base, "--out", str(tmp / "rec"), "--rerun", str(rrd)], repeats
-    )
+    variants = {
+        "plain": [*base, "--out", str(tmp / "plain")],
+        "rerun": [*base, "--out", str(tmp / "rec"), "--rerun", str(rrd)],
+    }
+    timed = _cli_seconds(variants, repeats)
+    (plain_s, plain_cpu, plain_all), (rerun_s, rerun_cpu, rerun_all) = timed.values()
     one_cpu = []
     if hasattr(os, "sched_setaffinity"):
-        alone_s, _ = _cli_seconds([*base, "--out", str(tmp / "plain")], repeats, one_cpu=True)
-        alone_rec_s, _ = _cli_seconds(
-            [*base, "--out", str(tmp / "rec"), "--rerun", str(rrd)], repeats, one_cpu=True
-        )
+        alone = _cli_seconds(variants, repeats, one_cpu=True)
+        alone_s, alone_rec_s = alone["plain"][0], alone["rerun"][0]
         one_cpu.append(
             bench_row(
                 "recording/vehicle_overhead_ratio_one_cpu",
@@ -141,13 +154,15 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
             "recording/vehicle_run_s",
             plain_s,
             "s",
-            note=f"swarmsim run --model vehicle ({what}), fresh process, best of {repeats}",
+            note=f"swarmsim run --model vehicle ({what}), fresh process, best of {repeats} "
+            f"({_listed(plain_all)})",
         ),
         bench_row(
             "recording/vehicle_run_with_rerun_s",
             rerun_s,
             "s",
-            note=f"the same with --rerun (vehicles at {SAMPLES_PER_STEP} per step, recorded)",
+            note=f"the same with --rerun (vehicles at {SAMPLES_PER_STEP} per step, recorded; "
+            f"{_listed(rerun_all)}), taking turns with the run without",
         ),
         bench_row(
             "recording/vehicle_overhead_ratio",
@@ -181,6 +196,10 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
         ),
         bench_row("recording/vehicle_rrd_MB", rrd.stat().st_size / 1e6, "MB", note=what),
     ]
+
+
+def _listed(seconds: list[float]) -> str:
+    return ", ".join(f"{t:.2f}" for t in seconds) + " s"
 
 
 def _synthetic(tmp: Path, fleet: int, steps: int) -> list[dict]:
