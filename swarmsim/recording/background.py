@@ -13,7 +13,11 @@ the process runs a single Python thread (a fork copies only the calling thread, 
 held by another thread would stay locked in the child for good), rerun is not imported yet
 (its native threads do not survive a fork, and there would be nothing left to gain) and
 more than one CPU is available to it. Otherwise :func:`start_recorder` returns None and the
-caller records in its own process; the recording is the same either way.
+caller records in its own process; the recording is the same either way. The check sees
+Python threads only: at the fork the process also has native threads, numpy's BLAS pool and
+pyarrow's jemalloc background thread (5-6 in all, read from ``/proc/self/task``); both
+libraries register ``pthread_atfork`` handlers that leave their locks usable in the child
+(a forked recording is compared with an in-process one, entity by entity, in the tests).
 
 The child never outlives what it serves: it ignores Ctrl-C (which reaches the whole process
 group; the parent handles it), leaves when its parent closes it, is stopped at once when
