@@ -328,3 +328,19 @@ def test_an_unusable_rerun_target_is_refused_before_the_run(tmp_path, capsys):
         assert main(args) == 2
         assert f"swarmsim run: --rerun = '{target}'" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+@pytest.mark.parametrize(
+    "extra, named",
+    [
+        (["--replicate", "0"], "--replicate"),
+        (["--samples-per-step", "8"], "--samples-per-step"),
+        (["--spawn", "--replicate", "1"], "--replicate, --spawn"),
+    ],
+)
+def test_recording_options_without_rerun_are_an_error(tmp_path, capsys, extra, named):
+    """They would otherwise be ignored without a word (no recording, no viewer)."""
+    out = tmp_path / "res"
+    assert main(["run", "paper/case-1", "-R", "2", "--out", str(out), *extra]) == 2
+    assert f"swarmsim: error: {named}: apply with --rerun FILE.rrd only" in capsys.readouterr().err
+    assert not out.exists()

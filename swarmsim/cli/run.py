@@ -77,13 +77,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE.rrd",
         help="also write a rerun recording of one replicate",
     )
-    p.add_argument(
-        "--replicate", type=int, default=0, help="the replicate recorded with --rerun (default 0)"
-    )
+    p.add_argument("--replicate", type=int, help="the replicate recorded with --rerun (default 0)")
     p.add_argument(
         "--samples-per-step",
         type=int,
-        default=4,
         help="with --rerun: vehicle position samples per control step (default 4)",
     )
     p.add_argument("--spawn", action="store_true", help="with --rerun: open the rerun viewer")
@@ -102,6 +99,19 @@ def _check(args: argparse.Namespace) -> None:
         raise SwarmsimError(f"--steps = {args.steps}: must be >= 1")
     if args.model == "aggregate" and (args.mode or args.fleet is not None):
         raise SwarmsimError("--mode and --fleet apply to --model vehicle only")
+    given = [
+        name
+        for name, value in (
+            ("--replicate", args.replicate),
+            ("--samples-per-step", args.samples_per_step),
+            ("--spawn", args.spawn or None),
+        )
+        if value is not None
+    ]
+    if args.rerun is None and given:  # they would be ignored without a word
+        raise SwarmsimError(f"{', '.join(given)}: apply with --rerun FILE.rrd only")
+    args.replicate = 0 if args.replicate is None else args.replicate
+    args.samples_per_step = 4 if args.samples_per_step is None else args.samples_per_step
     if args.rerun is not None and not 0 <= args.replicate < args.replicates:
         raise SwarmsimError(f"--replicate = {args.replicate}: must be in 0..{args.replicates - 1}")
     if args.samples_per_step < 1:
