@@ -344,3 +344,42 @@ def test_recording_options_without_rerun_are_an_error(tmp_path, capsys, extra, n
     assert main(["run", "paper/case-1", "-R", "2", "--out", str(out), *extra]) == 2
     assert f"swarmsim: error: {named}: apply with --rerun FILE.rrd only" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _off_the_floor_plan(xy: np.ndarray, factory, trips: pd.DataFrame) -> np.ndarray:
+    """Distance (m) of each point from the nearest route segment, straight line of an empty
+    trip, or PP: where a vehicle may be."""
+    p = factory.positions
+    pairs = {(int(s), int(d)) for s, d in factory.routes}
+    empty = trips[trips["kind"].astype(str) == "empty"]
+    pairs |= {
+        (int(o) - 1, int(d) - 1) for o, d in zip(empty["origin"], empty["destination"], strict=True)
+    }
+    dist = np.min([_seg_distance(xy, p[a], p[b]) for a, b in pairs], axis=0)
+    return np.minimum(dist, np.min(np.linalg.norm(xy[:, None] - p[None], axis=2), axis=1))
+
+
+def test_swarmsim_run_rerun_vehicles_lie_on_the_floor_plan_at_every_tick(tmp_path):
+    """`swarmsim run --rerun` samples the vehicles' segments itself, 4 times a step: every
+    point of every tick (not only the whole steps that positions.parquet holds) lies on a
+    route, on an empty trip's line or at a PP, with breakdowns on."""
+    text = (resolve_scenario("paper/case-2-3")).read_text()
+    scenario = tmp_path / "veh.toml"
+    scenario.write_text(
+        text + '\n[vehicles]\nmode = "physical"\nfleet = 12\nbreakdowns = {mtbf = 40, mttr = 5}\n'
+    )
+    out, rrd = tmp_path / "res", tmp_path / "veh.rrd"
+    args = ["run", str(scenario), "--model", "vehicle", "--steps", "60", "--out", str(out)]
+    assert main([*args, "--rerun", str(rrd), "-q"]) == 0
+    pos = table(rrd, "/factory/floor/vehicles", "Points2D:positions")
+    xy = np.array(pos.column("Points2D:positions").to_pylist(), dtype=float)  # (ticks, V, 2)
+    assert xy.shape[:2] == (60 * 4 + 1, 12)
+    trips = pd.read_parquet(out / "trips.parquet")
+    dist = _off_the_floor_plan(xy.reshape(-1, 2), load_scenario(scenario).factory, trips)
+    assert dist.max() <= 1e-4  # float32 in the recording
+    between = np.abs(xy[1::4] - xy[:-1:4]).max(axis=2) > 1e-3  # moved within a quarter step
+    assert between.mean() > 0.05  # not vacuous: points between whole steps move
+    cls = np.array(
+        table(rrd, "/factory/floor/vehicles", "Points2D:class_ids").column(2).to_pylist()
+    )
+    assert (cls == 4).any()  # some vehicle is drawn broken
