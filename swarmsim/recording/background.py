@@ -138,7 +138,8 @@ def start_recorder() -> RecorderProcess | None:
     if not can_fork_recorder():
         return None
     # Whatever the parent has buffered but not written would be written twice otherwise:
-    # the child flushes its copy of the buffers when it ends.
+    # the child flushes its copy of the buffers when it ends. (multiprocessing's fork
+    # flushes them too, in Python 3.11; this does not depend on that.)
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
     ctx = mp.get_context("fork")
