@@ -259,3 +259,22 @@ def test_the_recorder_dies_with_its_parent(tmp_path):
         if parent.poll() is None:
             parent.kill()
             parent.wait()
+
+
+def test_the_command_line_and_the_recording_errors_do_not_import_rerun():
+    """``swarmsim run`` must not import rerun in the parent (the recorder does, meanwhile):
+    the package's names load lazily, and only the recording module itself pulls rerun in."""
+    run = _python(
+        """
+        import sys
+        import swarmsim.cli.main, swarmsim.cli.run
+        from swarmsim.recording import RecordingError
+        swarmsim.cli.main.build_parser()
+        print("rerun" in sys.modules)
+        import swarmsim.recording
+        swarmsim.recording.record_run
+        print("rerun" in sys.modules)
+        """
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split() == ["False", "True"]
