@@ -271,3 +271,12 @@ def test_an_unusable_target_is_an_error_before_anything_is_read(result_dir, tmp_
         assert main(["rerun", str(result_dir), "--out", str(tmp_path / target)]) == 2
         assert f"swarmsim rerun: --out = '{tmp_path / target}'" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_dir", "a_file", "res"]
+
+
+def test_cli_notes_a_replicate_recorded_without_detail(result_dir, tmp_path, capsys):
+    args = ["rerun", str(result_dir), "--out", str(tmp_path / "a.rrd")]
+    assert main([*args, "--replicate", "1"]) == 0
+    assert "note: replicate 1 kept no detail" in (out := capsys.readouterr().out)
+    assert "detailed replicates: 0 (" in out
+    assert main(args) == 0
+    assert "note:" not in capsys.readouterr().out  # replicate 0 has its route signals

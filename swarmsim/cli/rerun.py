@@ -56,4 +56,22 @@ def run(args: argparse.Namespace) -> int:
     )
     if not args.quiet:
         print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB); open it with: rerun {path}")
+        detailed = _detailed_replicates(args.dir / "routes.parquet")
+        if detailed is not None and args.replicate not in detailed:
+            print(
+                f"  note: replicate {args.replicate} kept no detail (route signals, vehicles or "
+                f"units in transit): only its stocks are recorded; detailed replicates: "
+                f"{', '.join(map(str, detailed)) or 'none'} (swarmsim run --detail K ...)"
+            )
     return 0
+
+
+def _detailed_replicates(routes: Path) -> list[int] | None:
+    """The replicates with route signals in ``routes.parquet`` (None without the file)."""
+    if not routes.is_file():
+        return None
+    import pandas as pd
+
+    return sorted(
+        int(r) for r in pd.unique(pd.read_parquet(routes, columns=["replicate"])["replicate"])
+    )
