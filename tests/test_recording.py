@@ -385,7 +385,7 @@ def test_write_is_atomic_and_a_failure_keeps_the_old_file(tmp_path, cyc4, monkey
     def boom(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(record, "_log_floor", boom)
+    monkeypatch.setattr(record, "log_floor", boom)
     with pytest.raises(RuntimeError, match="disk full"):
         record_run(path, factory=cyc4, levels=synthetic_levels(T, 8), steps=T)
     assert path.read_bytes() == b"old"
