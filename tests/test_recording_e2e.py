@@ -328,6 +328,11 @@ def test_an_unusable_rerun_target_is_refused_before_the_run(tmp_path, capsys):
         assert main(args) == 2
         assert f"swarmsim run: --rerun = '{target}'" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+    # the results directory itself, not there yet: it would be one when the recording starts
+    res = tmp_path / "res"
+    assert main(["run", "paper/case-1", "--out", str(res), "--rerun", str(res)]) == 2
+    assert "the results directory; name a file" in capsys.readouterr().err
+    assert not res.exists()
 
 
 @pytest.mark.parametrize(

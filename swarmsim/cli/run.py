@@ -176,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = load(args.scenario)
     out = args.out or Path("results") / scenario.name
     check_output_directory(out)  # before the simulation, not after it
+    if args.rerun is not None and args.rerun.absolute() == out.absolute():
+        raise SwarmsimError(f"--rerun = {str(args.rerun)!r}: the results directory; name a file")
     steps = scenario.steps if args.steps is None else args.steps
     _check_memory(args.replicates, steps, scenario.factory.n_buffers)
     # Forked before the simulation, so that rerun is imported while the run simulates.
