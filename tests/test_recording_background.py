@@ -65,6 +65,14 @@ def test_recorder_runs_calls_in_a_child_that_has_rerun():
             else:
                 raise AssertionError("no error raised")
             assert rec.call(where)[0] == pid  # the child serves on after an error
+            rec.submit(where)  # submit returns at once; result waits
+            for wrong in (lambda: rec.submit(where), lambda: (rec.result(), rec.result())):
+                try:
+                    wrong()  # a second submit while busy; a result nobody submitted
+                except RuntimeError as exc:
+                    assert "busy" in str(exc) or "nothing was submitted" in str(exc), exc
+                else:
+                    raise AssertionError("no error raised")
         assert rec._process.exitcode == 0
         print("ok")
         """

@@ -261,15 +261,18 @@ def test_run_with_rerun_records_the_same_in_a_forked_recorder(tmp_path, capsys):
     args = ["run", "paper/case-2-3", "--model", "vehicle", "--mode", "physical", "--fleet", "20"]
     args += ["--steps", "60", "--seed", "3"]
     forked, here = tmp_path / "forked.rrd", tmp_path / "here.rrd"
-    cli = [sys.executable, "-m", "swarmsim.cli.main", *args]
-    run = subprocess.run(
-        [*cli, "--out", str(tmp_path / "a"), "--rerun", str(forked)],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    # the command as `swarmsim` runs it, and then whether its own process imported rerun
+    code = (
+        "import sys; from swarmsim.cli.main import main\n"
+        f"code = main({[*args, '--out', str(tmp_path / 'a'), '--rerun', str(forked)]!r})\n"
+        "print('rerun imported here:', 'rerun' in sys.modules); sys.exit(code)"
     )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     assert "made in a recorder process forked before the simulation" in run.stdout
+    # the point of the fork: the run's process leaves rerun to the recorder
+    assert "rerun imported here: False" in run.stdout
+    assert [p.name for p in tmp_path.iterdir() if "pending" in p.name] == []
     assert main([*args, "--out", str(tmp_path / "b"), "--rerun", str(here)]) == 0
     assert "made in this process" in capsys.readouterr().out
     a, b = recorded_content(forked), recorded_content(here)
@@ -388,3 +391,46 @@ def test_swarmsim_run_rerun_vehicles_lie_on_the_floor_plan_at_every_tick(tmp_pat
         table(rrd, "/factory/floor/vehicles", "Points2D:class_ids").column(2).to_pylist()
     )
     assert (cls == 4).any()  # some vehicle is drawn broken
+
+
+def test_a_run_that_fails_while_the_recorder_works_leaves_no_recording(tmp_path):
+    """The forked recorder records while the results are written, under a pending name;
+    when writing the results fails, neither the .rrd nor the pending file is left, and the
+    earlier results stay as they were."""
+    import subprocess
+    import sys
+
+    out, rrd = tmp_path / "res", tmp_path / "veh.rrd"
+    args = ["run", "paper/case-2-3", "--model", "vehicle", "--steps", "30", "--out", str(out)]
+    assert main([*args, "-q"]) == 0  # the earlier results
+    before = _listing(out)
+    code = f"""
+import os, time
+import swarmsim.cli.run as run_mod
+from swarmsim.cli.main import main
+real, calls = run_mod.write_parquet, []
+def failing(frame, target):
+    calls.append(target)
+    if len(calls) == 2:
+        for _ in range(100):  # until the recorder has written its pending file
+            time.sleep(0.05)
+            if any("pending" in n for n in os.listdir({str(tmp_path)!r})):
+                print("pending seen")
+                break
+        raise OSError("disk full")
+    return real(frame, target)
+run_mod.write_parquet = failing
+try:
+    main({[*args, "-q", "--rerun", str(rrd)]!r})
+except OSError as exc:
+    print("raised", exc)
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split("\n")[:2] == ["pending seen", "raised disk full"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # no .rrd, nothing pending
+    assert _listing(out) == before
+
+
+def _listing(d) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir())}

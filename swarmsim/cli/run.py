@@ -7,6 +7,7 @@ import contextlib
 import os
 import shutil
 import time
+import uuid
 from pathlib import Path
 
 import pandas as pd
@@ -22,7 +23,7 @@ from swarmsim.cli.common import (
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
 from swarmsim.recording.background import RecorderProcess, start_recorder
-from swarmsim.recording.inputs import check_rrd_target
+from swarmsim.recording.inputs import RESULT_TABLES, check_rrd_target
 
 __all__ = ["register", "run"]
 
@@ -182,11 +183,28 @@ def run(args: argparse.Namespace) -> int:
     _check_memory(args.replicates, steps, scenario.factory.n_buffers)
     # Forked before the simulation, so that rerun is imported while the run simulates.
     recorder = start_recorder() if args.rerun is not None else None
-    with recorder or contextlib.nullcontext():
-        return _run(args, scenario, out, recorder)
+    # The recorder writes the .rrd under this name first; it becomes FILE.rrd only once the
+    # results directory is in place, so a run that fails leaves neither.
+    pending = _pending_name(args.rerun) if recorder is not None else None
+    try:
+        with recorder or contextlib.nullcontext():
+            return _run(args, scenario, out, recorder, pending)
+    finally:  # after the recorder has stopped: nothing can write it any more
+        if pending is not None:
+            pending.unlink(missing_ok=True)
 
 
-def _run(args: argparse.Namespace, scenario, out: Path, recorder: RecorderProcess | None) -> int:
+def _pending_name(rrd: Path) -> Path:
+    return rrd.with_name(f".{rrd.name}.{uuid.uuid4().hex[:12]}.pending.rrd")
+
+
+def _run(
+    args: argparse.Namespace,
+    scenario,
+    out: Path,
+    recorder: RecorderProcess | None,
+    pending: Path | None,
+) -> int:
     steps = scenario.steps if args.steps is None else args.steps
     seed = scenario.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
@@ -206,10 +224,14 @@ def _run(args: argparse.Namespace, scenario, out: Path, recorder: RecorderProces
         "design": result.design.to_dict(),
         **result.summary(),
     }
+    # The aggregate model's trajectories are written block by block: as one tidy frame
+    # they would take about three times the memory of the levels.
+    tables = getattr(result, "batched_tables", result.tables)()
+    job = _recording_job(args, result, scenario, summary, tables) if args.rerun else None
+    if recorder is not None:
+        # Everything the recording needs is in memory: it is made while the results are written.
+        recorder.submit(record_replicate, out, pending, **job)
     with staged_directory(out) as stage:
-        # The aggregate model's trajectories are written block by block: as one tidy frame
-        # they would take about three times the memory of the levels.
-        tables = getattr(result, "batched_tables", result.tables)()
         for name, frame in tables.items():
             write_parquet(frame, stage / f"{name}.parquet")
         if scenario.path is not None:
@@ -220,30 +242,12 @@ def _run(args: argparse.Namespace, scenario, out: Path, recorder: RecorderProces
             )
         write_json(summary, stage / "summary.json")
     rrd: Path | None = None
-    if args.rerun is not None:
-        # The tables still in memory are not read back (only the recorded replicate's rows
-        # travel to the recorder process); the vehicles are sampled from their state
-        # segments at the recording's rate, whatever interval positions.parquet has.
-        r = args.replicate
-        segments = result.segments(r) if hasattr(result, "segments") else None
-        job = {
-            "replicate": r,
-            "samples_per_step": args.samples_per_step,
-            "spawn": args.spawn,
-            "scenario": scenario,
-            "tables": {
-                k: v[v["replicate"] == r] if "replicate" in v.columns else v
-                for k, v in tables.items()
-                # positions are not drawn when the segments are: not sent to the recorder
-                if isinstance(v, pd.DataFrame) and not (k == "positions" and segments is not None)
-            },
-            "segments": segments,
-            "steps": steps,
-        }
-        if recorder is not None:
-            rrd = recorder.call(record_replicate, out, args.rerun, **job)
-        else:
-            rrd = record_replicate(out, args.rerun, **job)
+    if recorder is not None:
+        recorder.result()
+        os.replace(pending, args.rerun)
+        rrd = args.rerun
+    elif job is not None:
+        rrd = record_replicate(out, args.rerun, **job)
     if not args.quiet:
         files = [f"{name}.parquet" for name in tables] + ["summary.json", "scenario.toml"]
         print(_report(summary, out, design_notes(scenario, summary["design"]), files))
@@ -256,6 +260,35 @@ def _run(args: argparse.Namespace, scenario, out: Path, recorder: RecorderProces
     return 0
 
 
+def _recording_job(args: argparse.Namespace, result, scenario, summary: dict, tables: dict):
+    """The keyword arguments of :func:`record_replicate` for ``args.replicate``: only that
+    replicate's rows (they travel to the recorder process), every table named (None for
+    those the run has not: nothing is looked for on disk, where an earlier run's files may
+    still lie), and the vehicles' state segments instead of their positions."""
+    r = args.replicate
+    segments = result.segments(r) if hasattr(result, "segments") else None
+    chosen: dict[str, pd.DataFrame | None] = dict.fromkeys(RESULT_TABLES)
+    for name, frame in tables.items():
+        if isinstance(frame, pd.DataFrame):
+            chosen[name] = frame[frame["replicate"] == r] if "replicate" in frame else frame
+    if not isinstance(tables["trajectories"], pd.DataFrame):  # written in batches
+        from swarmsim.aggregate.model import levels_frame  # loaded: it has just run
+
+        chosen["trajectories"] = levels_frame(result.levels[r : r + 1], first=r)
+    if segments is not None:
+        chosen.pop("positions")  # drawn from the segments: not sent
+    return {
+        "replicate": r,
+        "samples_per_step": args.samples_per_step,
+        "spawn": args.spawn,
+        "scenario": scenario,
+        "summary": summary,
+        "tables": chosen,
+        "segments": segments,
+        "steps": summary["steps"],
+    }
+
+
 def record_replicate(
     out: Path,
     rrd: Path,
@@ -264,15 +297,18 @@ def record_replicate(
     samples_per_step: int,
     spawn: bool,
     scenario,
-    tables: dict[str, pd.DataFrame],
+    summary: dict,
+    tables: dict[str, pd.DataFrame | None],
     segments: list | None,
     steps: int,
 ) -> Path:
-    """The ``--rerun`` recording of one replicate of the run just written to ``out``.
+    """The ``--rerun`` recording of one replicate of the run whose results go to ``out``.
 
-    ``tables`` are result tables still in memory; ``segments`` the vehicles' state segments
-    of that replicate (vehicle level), sampled here at ``samples_per_step``. Runs in the
-    recorder process when there is one, so it takes only picklable arguments.
+    ``summary`` and ``tables`` are the run's summary and result tables, still in memory
+    (nothing is read from ``out``, which the recorder process may see half-written);
+    ``segments`` the vehicles' state segments of that replicate (vehicle level), sampled
+    here at ``samples_per_step``. Runs in the recorder process when there is one, so it
+    takes only picklable arguments.
     """
     from swarmsim.recording import record_directory
     from swarmsim.recording.motion import sample_ticks, tracks_from_samples
@@ -291,6 +327,7 @@ def record_replicate(
         scenario=scenario,
         tables=tables,
         vehicle_tracks=tracks,
+        summary=summary,
     )
 
 

@@ -83,6 +83,7 @@ class RecorderProcess:
 
     def __init__(self, process: mp.process.BaseProcess, conn: Connection) -> None:
         self._process, self._conn = process, conn
+        self._pending = False  # a call submitted whose result has not been read
 
     @property
     def pid(self) -> int | None:
@@ -90,15 +91,29 @@ class RecorderProcess:
 
     def call(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> T:
         """``fn(*args, **kwargs)`` run in the child; blocks until it returns or raises."""
+        self.submit(fn, *args, **kwargs)
+        return self.result()
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> None:
+        """Start ``fn(*args, **kwargs)`` in the child and return at once; :meth:`result`
+        waits for it. One call at a time."""
+        if self._pending:
+            raise RuntimeError("the recorder process is busy: call result() first")
         try:
             self._conn.send((fn, args, kwargs))
+        except (BrokenPipeError, ConnectionResetError):
+            self._ended()
+        self._pending = True
+
+    def result(self) -> Any:
+        """What the submitted call returned; raises what it raised."""
+        if not self._pending:
+            raise RuntimeError("nothing was submitted to the recorder process")
+        self._pending = False
+        try:
             reply = self._conn.recv_bytes()
         except (EOFError, BrokenPipeError, ConnectionResetError):
-            self._process.join(CLOSE_TIMEOUT_S)  # its pipe closes a moment before it is reaped
-            code = self._process.exitcode
-            raise RuntimeError(
-                f"the recorder process ended unexpectedly (exit code {code})"
-            ) from None
+            self._ended()
         try:
             status, payload = pickle.loads(reply)
         except Exception as exc:  # e.g. an exception whose __init__ takes other arguments
@@ -108,6 +123,11 @@ class RecorderProcess:
         if status == "error":
             raise payload
         raise RuntimeError(f"the recorder process failed:\n{payload}")
+
+    def _ended(self) -> None:
+        self._process.join(CLOSE_TIMEOUT_S)  # its pipe closes a moment before it is reaped
+        code = self._process.exitcode
+        raise RuntimeError(f"the recorder process ended unexpectedly (exit code {code})") from None
 
     def close(self, wait: bool = True) -> None:
         """Tell the child to leave and wait for it; with ``wait=False`` stop it at once

@@ -19,6 +19,7 @@ Each figure is a dict ``name, value, unit, target, ok, note``.
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import subprocess
@@ -148,6 +149,7 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
     record_directory(tmp / "rec", tmp / "again.rrd", samples_per_step=SAMPLES_PER_STEP)
     record_s = time.perf_counter() - t0
     ratio = (rerun_s - plain_s) / plain_s
+    sim_s = float(json.loads((tmp / "plain" / "summary.json").read_text())["wall_s"])
     what = f"{fleet} vehicles, {steps} steps, random {size}-PP factory, physical mode"
     return [
         bench_row(
@@ -171,6 +173,13 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
             target=f"<= {OVERHEAD_TARGET}",
             ok=bool(ratio <= OVERHEAD_TARGET),
             note="(with --rerun - without) / without: fork, sampling, recording, all included",
+        ),
+        bench_row(
+            "recording/vehicle_overhead_vs_simulation",
+            (rerun_s - plain_s) / sim_s,
+            "x sim",
+            note=f"the same added time over the simulation alone ({sim_s:.2f} s, summary.json "
+            "wall_s: no interpreter start, imports or result files); not judged",
         ),
         bench_row(
             "recording/vehicle_overhead_ratio_cpu",

@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 from swarmsim.errors import ScenarioError
 from swarmsim.factory.factory import Factory
 from swarmsim.recording.events import disturbance_events
-from swarmsim.recording.inputs import RecordingError, check_rrd_target
+from swarmsim.recording.inputs import RESULT_TABLES, RecordingError, check_rrd_target
 from swarmsim.recording.motion import VehicleTracks
 from swarmsim.recording.record import record_run
 from swarmsim.scenario.builtin import resolve_scenario
@@ -33,9 +33,6 @@ from swarmsim.scenario.loader import load_scenario
 from swarmsim.scenario.model import Scenario
 
 __all__ = ["RESULT_TABLES", "levels_from_trajectories", "load_factory", "record_directory"]
-
-#: The result files a recording reads (docs/architecture.md), without ``.parquet``.
-RESULT_TABLES = ("trajectories", "routes", "positions", "trips", "events")
 
 
 def record_directory(
@@ -47,8 +44,9 @@ def record_directory(
     spawn: bool = False,
     factory: Factory | None = None,
     scenario: Scenario | None = None,
-    tables: Mapping[str, pd.DataFrame] | None = None,
+    tables: Mapping[str, pd.DataFrame | None] | None = None,
     vehicle_tracks: VehicleTracks | None = None,
+    summary: Mapping[str, Any] | None = None,
 ) -> Path:
     """Record replicate ``replicate`` of the run in ``result_dir`` to ``rrd_path``.
 
@@ -57,16 +55,25 @@ def record_directory(
     unless ``factory`` is given, and its disturbances). ``tables`` maps result
     file names without ``.parquet`` (``trajectories``, ``routes``, ``positions``, ``trips``,
     ``events``) to frames already in memory, e.g. the ``result.tables()`` that ``swarmsim
-    run`` has just written: those files are then not read back. ``vehicle_tracks`` are
+    run`` has just written: those files are then not read back (``None`` for a table the
+    run does not have: the file is not looked for either). ``vehicle_tracks`` are
     vehicle positions already sampled at the recording's ticks (see :func:`record_run`);
-    ``positions.parquet`` is then not read. Sim time per step is
-    ``summary["step_seconds"]`` when the summary has it, else 1 s.
+    ``positions.parquet`` is then not read. ``summary`` is the content of ``summary.json``
+    when the caller has it: with it, ``scenario`` and every table the recording draws given,
+    nothing is read from ``result_dir``, which need not exist yet (``swarmsim run --rerun``
+    records while it writes the directory). Sim time per step is ``summary["step_seconds"]``
+    when the summary has it, else 1 s.
     """
     check_rrd_target(rrd_path, "record_directory", "rrd_path")  # before reading anything
     root = Path(result_dir)
-    if not root.is_dir():
-        raise RecordingError(str(root), "result_dir", str(root), "an existing results directory")
-    summary = _read_summary(root / "summary.json")
+    if summary is None:
+        if not root.is_dir():
+            raise RecordingError(
+                str(root), "result_dir", str(root), "an existing results directory"
+            )
+        summary = _read_summary(root / "summary.json")
+    else:
+        summary = dict(summary)
     steps = summary.get("steps")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise RecordingError(str(root / "summary.json"), "steps", steps, "an integer >= 1")

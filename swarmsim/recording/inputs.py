@@ -20,6 +20,7 @@ __all__ = [
     "EVENT_COLUMNS",
     "EVENT_KINDS",
     "POSITION_COLUMNS",
+    "RESULT_TABLES",
     "ROUTE_COLUMNS",
     "TRIP_COLUMNS",
     "RecordingError",
@@ -30,6 +31,8 @@ __all__ = [
     "one_replicate",
 ]
 
+#: The result files a recording reads (docs/architecture.md), without ``.parquet``.
+RESULT_TABLES = ("trajectories", "routes", "positions", "trips", "events")
 ROUTE_COLUMNS = ("step", "route", "u_c", "u_a")
 POSITION_COLUMNS = ("time", "vehicle", "x", "y", "state", "route")
 TRIP_COLUMNS = ("vehicle", "route", "origin", "destination", "kind", "depart", "arrive")
