@@ -279,9 +279,9 @@ def test_run_with_rerun_records_the_same_in_a_forked_recorder(tmp_path, capsys):
     assert a.keys() == b.keys()
     for key in ("/buffers/pp4/output", "/factory/floor/vehicles", "/events", "/routes/u_c"):
         assert any(k[0] == key for k in a), key  # the comparison covers these
-    # every entity and component the same, but the wall-clock start of the recording
-    differ = [k for k in a if not a[k].equals(b[k])]
-    assert differ == [("/__properties", True, "RecordingInfo:start_time")]
+    # every entity and component the same (no wall-clock start time is recorded)
+    assert [k for k in a if not a[k].equals(b[k])] == []
+    assert ("/__properties", True, "RecordingInfo:name") in a
 
 
 def recorded_content(path) -> dict[tuple[str, bool, str], pa.Table]:

@@ -43,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt:
-        print("swarmsim: interrupted; no partial output was written", file=sys.stderr)
+        print("swarmsim: interrupted; nothing half-written was left behind", file=sys.stderr)
         return 130
 
 

@@ -207,8 +207,9 @@ def _events(events_frame: pd.DataFrame | None, trips_frame: pd.DataFrame | None,
 
 
 def _write(plan: Plan, target: Path, name: str) -> None:
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-    # No wall-clock timeline: the content depends only on the run.
+    # No wall-clock start time among the properties (the name is sent below) and no
+    # wall-clock timeline: the content depends only on the run.
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), send_properties=False)
     rec.set_log_time_enabled(False)
     with atomic_path(target, suffix=".part.rrd") as tmp:
         try:
