@@ -262,3 +262,29 @@ def test_long_commands_refuse_a_foreign_out_directory_before_computing(tmp_path,
     assert main([*command, "--out", str(foreign)]) == 2
     assert "not swarmsim results" in capsys.readouterr().err
     assert (foreign / "notes.txt").read_text() == "not a swarmsim result"
+
+
+def test_progress_bar_only_on_a_terminal_and_no_thread_without_one(monkeypatch):
+    """On a TTY the bar counts replicate-steps on stderr; with --quiet or without a TTY
+    there is no tqdm at all (a disabled one still starts tqdm's monitor thread, which keeps
+    a later `run --rerun` in the same process from forking its recorder)."""
+    import io
+    import threading
+
+    from swarmsim.cli.common import progress_bar
+
+    before = threading.active_count()
+    with progress_bar(10, "quiet", quiet=True) as update:
+        update(5)
+    assert threading.active_count() == before
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    err = Tty()
+    monkeypatch.setattr("sys.stderr", err)
+    with progress_bar(10, "shown", quiet=False) as update:
+        update(4)
+        update(6)
+    assert "shown" in err.getvalue() and "rep-step" in err.getvalue()  # a bar was drawn

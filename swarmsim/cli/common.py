@@ -82,13 +82,16 @@ def progress_bar(total: int, desc: str, quiet: bool) -> Iterator:
 
     Yields a callable ``update(n)`` (thread-safe, as tqdm is).
     """
-    disable = quiet or not sys.stderr.isatty()
+    if quiet or not sys.stderr.isatty():
+        # no tqdm at all: even a disabled one starts tqdm's monitor thread, which would keep
+        # a later `swarmsim run --rerun` in this process from forking its recorder
+        yield lambda n=1: None
+        return
     with tqdm(
         total=total,
         desc=desc,
         unit="rep-step",
         unit_scale=True,
-        disable=disable,
         file=sys.stderr,
         leave=False,
     ) as bar:

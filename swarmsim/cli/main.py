@@ -29,9 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
+        # inside the try: importing the subcommands takes most of a second (Ctrl-C then too)
+        args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
     except SwarmsimError as exc:
         print(f"swarmsim: error: {exc}", file=sys.stderr)
