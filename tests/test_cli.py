@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -135,8 +136,17 @@ def test_usage_errors_exit_2(tmp_path, capsys):
     assert "--replicates" in capsys.readouterr().err
     assert main(["run", "no/such-scenario"]) == 2
     rrd = ["--rerun", str(tmp_path / "x.rrd")]
-    assert main(["run", "paper/case-1", *rrd, "--samples-per-step", "0"]) == 2
-    assert "--samples-per-step = 0: must be >= 1" in capsys.readouterr().err
+    for bad in ("0", "101"):  # both sides of 1..100
+        assert main(["run", "paper/case-1", *rrd, "--samples-per-step", bad]) == 2
+        err = capsys.readouterr().err
+        assert f"swarmsim run: --samples-per-step = {bad}: an integer in 1..100" in err
+    ok = ["run", "paper/case-1", "--out", str(tmp_path / "o"), *rrd, "--steps", "2"]
+    assert main([*ok, "--samples-per-step", "100"]) == 0
+    capsys.readouterr()
+    assert main(["rerun", str(tmp_path / "o"), "--samples-per-step", "101"]) == 2
+    assert "swarmsim rerun: --samples-per-step = 101" in capsys.readouterr().err
+    (tmp_path / "x.rrd").unlink()
+    shutil.rmtree(tmp_path / "o")
     assert main(["run", "paper/case-1", "-R", "2", *rrd, "--replicate", "2"]) == 2
     assert "--replicate = 2: must be in 0..1" in capsys.readouterr().err
     assert not (tmp_path / "o").exists() and not (tmp_path / "x.rrd").exists()

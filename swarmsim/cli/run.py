@@ -23,7 +23,7 @@ from swarmsim.cli.common import (
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
 from swarmsim.recording.background import RecorderProcess, start_recorder
-from swarmsim.recording.inputs import RESULT_TABLES, check_rrd_target
+from swarmsim.recording.inputs import RESULT_TABLES, check_rrd_target, check_samples_per_step
 
 __all__ = ["register", "run"]
 
@@ -115,8 +115,7 @@ def _check(args: argparse.Namespace) -> None:
     args.samples_per_step = 4 if args.samples_per_step is None else args.samples_per_step
     if args.rerun is not None and not 0 <= args.replicate < args.replicates:
         raise SwarmsimError(f"--replicate = {args.replicate}: must be in 0..{args.replicates - 1}")
-    if args.samples_per_step < 1:
-        raise SwarmsimError(f"--samples-per-step = {args.samples_per_step}: must be >= 1")
+    check_samples_per_step(args.samples_per_step, "swarmsim run")
     if args.rerun is not None:  # before the simulation, not after it
         check_rrd_target(args.rerun, "swarmsim run", "--rerun")
 

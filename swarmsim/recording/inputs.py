@@ -19,6 +19,7 @@ from swarmsim.errors import SwarmsimError
 __all__ = [
     "EVENT_COLUMNS",
     "EVENT_KINDS",
+    "MAX_SAMPLES_PER_STEP",
     "POSITION_COLUMNS",
     "RESULT_TABLES",
     "ROUTE_COLUMNS",
@@ -27,10 +28,14 @@ __all__ = [
     "check_frame",
     "check_levels",
     "check_rrd_target",
+    "check_samples_per_step",
     "check_series",
     "one_replicate",
 ]
 
+#: Largest ``--samples-per-step`` the command line takes: far beyond what a viewer shows
+#: (a frame every 10 ms of a step played at 1 s), and memory grows with it (ticks x vehicles).
+MAX_SAMPLES_PER_STEP = 100
 #: The result files a recording reads (docs/architecture.md), without ``.parquet``.
 RESULT_TABLES = ("trajectories", "routes", "positions", "trips", "events")
 ROUTE_COLUMNS = ("step", "route", "u_c", "u_a")
@@ -51,6 +56,15 @@ class RecordingError(SwarmsimError, ValueError):
     def __reduce__(self):
         # picklable with its fields (e.g. raised in a worker or recorder process)
         return (type(self), (self.source, self.key, self.value, self.allowed))
+
+
+def check_samples_per_step(value: int, source: str) -> int:
+    """``value`` if it is a whole number of samples per step in 1..MAX_SAMPLES_PER_STEP."""
+    if not 1 <= value <= MAX_SAMPLES_PER_STEP:
+        raise RecordingError(
+            source, "--samples-per-step", value, f"an integer in 1..{MAX_SAMPLES_PER_STEP}"
+        )
+    return value
 
 
 def check_rrd_target(path: str | os.PathLike, source: str, key: str) -> Path:
