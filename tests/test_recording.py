@@ -759,3 +759,22 @@ def test_tracks_from_samples_maps_states_by_name():
     tr = tracks_from_samples(s)
     assert [STATES[k] for k in tr.state[0]] == list(POSITION_STATES)
     assert tr.xy.dtype == np.float32 and tr.xy[0, 0].tolist() == [1.0, 2.0]
+
+
+@pytest.mark.parametrize(
+    "column, value",
+    [("state", "parked"), ("t1", np.nan), ("ax", np.inf), ("vehicle", -1)],
+)
+def test_bad_segments_name_the_column(tmp_path, cyc4, column, value):
+    from swarmsim.vehicles.positions import segments_frame
+
+    seg = np.array([[0.0, T, 1, 1, 0.0, 0.0, 1.0, 0.0]])
+    frame = segments_frame([seg])
+    args = {"factory": cyc4, "levels": synthetic_levels(T, 8), "steps": T}
+    record_run(tmp_path / "good.rrd", **args, segments_frame=frame)  # the frame is valid
+    bad = frame.astype({"state": str}) if column == "state" else frame.copy()
+    bad.loc[0, column] = value
+    with pytest.raises(RecordingError) as err:
+        record_run(tmp_path / "bad.rrd", **args, segments_frame=bad)
+    assert (err.value.source, err.value.key) == ("segments", column)
+    assert not (tmp_path / "bad.rrd").exists()

@@ -215,11 +215,26 @@ def test_swarmsim_run_vehicle_level_with_rerun(tmp_path):
 COARSE_OFF_SHARE = 0.005
 
 
+def test_swarmsim_rerun_draws_the_segments_exactly(tmp_path):
+    """`swarmsim rerun DIR` samples the vehicles from segments.parquet: its recording is the
+    one `swarmsim run --rerun` made, entity by entity, without reading positions.parquet."""
+    out = tmp_path / "res"
+    args = ["run", "paper/case-2-3", "--model", "vehicle", "--mode", "physical", "--fleet", "20"]
+    args += ["--steps", "80", "--out", str(out), "-q"]
+    assert main([*args, "--rerun", str(tmp_path / "run.rrd")]) == 0
+    (out / "positions.parquet").unlink()  # not needed
+    assert main(["rerun", str(out), "--out", str(tmp_path / "dir.rrd"), "-q"]) == 0
+    a, b = recorded_content(tmp_path / "run.rrd"), recorded_content(tmp_path / "dir.rrd")
+    assert a.keys() == b.keys() and ("/factory/floor/vehicles", False, "Points2D:positions") in a
+    assert [k for k in a if not a[k].equals(b[k])] == []
+
+
 def test_swarmsim_rerun_of_positions_sampled_once_a_step(tmp_path):
-    """`swarmsim rerun DIR` on a vehicle-level run written with the default position
-    interval (one step) records 4 samples a step that follow the vehicles along their
-    routes: compared with the same run sampled at 4 per step, at most 0.5% of the
-    vehicle-ticks are more than 10 cm off, where holding the samples alone is off at 2%+."""
+    """`swarmsim rerun DIR` on a vehicle-level directory without segments.parquet (written
+    before it existed) and with the default position interval (one step) records 4 samples
+    a step that follow the vehicles along their routes: compared with the same run sampled
+    at 4 per step, at most 0.5% of the vehicle-ticks are more than 10 cm off, where holding
+    the samples alone is off at 2%+."""
     import dataclasses
 
     from swarmsim.recording.motion import sample_ticks, tracks_from_positions
@@ -230,6 +245,7 @@ def test_swarmsim_rerun_of_positions_sampled_once_a_step(tmp_path):
     assert main([*args, "--steps", str(steps), "--out", str(out), "-q"]) == 0
     coarse = pd.read_parquet(out / "positions.parquet")
     assert np.unique(np.diff(np.unique(coarse["time"]))).tolist() == [1.0]
+    (out / "segments.parquet").unlink()
     assert main(["rerun", str(out), "--out", str(rrd), "-q"]) == 0
     pos = table(rrd, "/factory/floor/vehicles", "Points2D:positions")
     got = np.array(pos.column("Points2D:positions").to_pylist(), dtype=float)

@@ -34,10 +34,10 @@ def run(sc, seed, **kw):
 
 def test_same_seed_same_tables(scenario):
     a, b = run(scenario, 11).tables(), run(scenario, 11).tables()
-    assert set(a) == {"trajectories", "trips", "positions", "routes", "events"}
+    assert set(a) == {"trajectories", "trips", "positions", "segments", "routes", "events"}
     for name in a:
         pd.testing.assert_frame_equal(a[name], b[name], check_exact=True)
-    assert len(a["trips"]) > 0 and len(a["positions"]) > 0
+    assert len(a["trips"]) > 0 and len(a["positions"]) > 0 and len(a["segments"]) > 0
 
 
 def test_other_seed_other_tables(scenario):
@@ -50,7 +50,7 @@ def test_workers_do_not_change_results(scenario):
     one = run(scenario, 13)
     two = run(scenario, 13, workers=2)
     np.testing.assert_array_equal(one.levels, two.levels)
-    for name in ("trips", "routes", "positions", "events"):
+    for name in ("trips", "routes", "positions", "segments", "events"):
         pd.testing.assert_frame_equal(one.tables()[name], two.tables()[name], check_exact=True)
 
 

@@ -91,3 +91,21 @@ def test_segment_state_codes_are_position_state_codes():
     ``blocked`` is mapped, to ``loaded``): the two tuples must agree name by name."""
     assert STATES[: len(POSITION_STATES)] == POSITION_STATES
     assert STATES[BLOCKED] == "blocked" and len(POSITION_STATES) <= BLOCKED
+
+
+def test_segments_table_round_trip_samples_the_same():
+    """segments.parquet rows give back segments that sample exactly as the originals, in
+    any row order (a zero-length segment still comes before the one starting with it)."""
+    from swarmsim.vehicles.positions import SEGMENT_COLUMNS, segments_frame, segments_from_frame
+
+    rng = np.random.default_rng(np.random.SeedSequence(9))
+    segments = random_segments(rng, 6, 8.0)
+    frame = segments_frame(segments)
+    assert tuple(frame.columns) == SEGMENT_COLUMNS
+    assert "blocked" not in set(frame["state"].astype(str))  # written as loaded
+    times = np.arange(33) / 4
+    want = sample_segments(segments, times)
+    for rows in (frame, frame.sample(frac=1.0, random_state=1)):
+        got = sample_segments(segments_from_frame(rows), times)
+        for field in ("vehicles", "x", "y", "state", "route"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field))

@@ -276,6 +276,7 @@ def _recording_job(args: argparse.Namespace, result, scenario, summary: dict, ta
         chosen["trajectories"] = levels_frame(result.levels[r : r + 1], first=r)
     if segments is not None:
         chosen.pop("positions")  # drawn from the segments: not sent
+        chosen.pop("segments")  # sent as they are, not as a table
     return {
         "replicate": r,
         "samples_per_step": args.samples_per_step,

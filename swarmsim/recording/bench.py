@@ -193,7 +193,7 @@ def _vehicle_level(tmp: Path, size: int, fleet: int, steps: int, repeats: int) -
             "recording/vehicle_record_s",
             record_s,
             "s",
-            note="swarmsim rerun DIR of that run (positions once a step, trips fill the ticks), "
+            note="swarmsim rerun DIR of that run (vehicles sampled from segments.parquet), "
             "rerun imported",
         ),
         bench_row(

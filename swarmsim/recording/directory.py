@@ -2,8 +2,8 @@
 
 Reads the files of docs/architecture.md ("Result files") for one replicate and calls
 :func:`~swarmsim.recording.record.record_run`. Only ``summary.json`` and
-``trajectories.parquet`` are required; routes, positions, trips and events are drawn when
-present. The factory (layout included) and the disturbances come from the directory's
+``trajectories.parquet`` are required; routes, segments (else positions), trips and events
+are drawn when present. The factory (layout included) and the disturbances come from the directory's
 ``scenario.toml`` through the scenario loader (see :func:`load_factory` for the fallbacks).
 """
 
@@ -100,9 +100,14 @@ def record_directory(
     else:
         scenario = _find_scenario(root, summary)
     delays = _delays(design, factory, root / "summary.json")
-    wanted = [n for n in RESULT_TABLES[1:] if not (n == "positions" and vehicle_tracks is not None)]
+    # The vehicles' motion from the best source there is: tracks given, else the exact state
+    # segments, else the position samples (what a directory written before segments has).
     frames = dict.fromkeys(RESULT_TABLES[1:])
-    frames.update({name: _replicate_rows(table(name), replicate) for name in wanted})
+    for name in RESULT_TABLES[1:]:
+        motion = name in ("segments", "positions")
+        if motion and (vehicle_tracks is not None or frames["segments"] is not None):
+            continue
+        frames[name] = _replicate_rows(table(name), replicate)
     events = _with_disturbances(frames["events"], scenario, steps)
     try:
         return record_run(
@@ -112,6 +117,7 @@ def record_directory(
             steps=steps,
             routes_frame=frames["routes"],
             positions_frame=frames["positions"],
+            segments_frame=frames["segments"],
             trips_frame=frames["trips"],
             events_frame=events,
             vehicle_tracks=vehicle_tracks,

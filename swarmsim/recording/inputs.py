@@ -23,6 +23,7 @@ __all__ = [
     "POSITION_COLUMNS",
     "RESULT_TABLES",
     "ROUTE_COLUMNS",
+    "SEGMENT_COLUMNS",
     "TRIP_COLUMNS",
     "RecordingError",
     "check_frame",
@@ -37,9 +38,10 @@ __all__ = [
 #: (a frame every 10 ms of a step played at 1 s), and memory grows with it (ticks x vehicles).
 MAX_SAMPLES_PER_STEP = 100
 #: The result files a recording reads (docs/architecture.md), without ``.parquet``.
-RESULT_TABLES = ("trajectories", "routes", "positions", "trips", "events")
+RESULT_TABLES = ("trajectories", "routes", "positions", "segments", "trips", "events")
 ROUTE_COLUMNS = ("step", "route", "u_c", "u_a")
 POSITION_COLUMNS = ("time", "vehicle", "x", "y", "state", "route")
+SEGMENT_COLUMNS = ("vehicle", "t0", "t1", "state", "route", "ax", "ay", "bx", "by")
 TRIP_COLUMNS = ("vehicle", "route", "origin", "destination", "kind", "depart", "arrive")
 EVENT_COLUMNS = ("time", "kind", "text")
 #: Event kinds of ``events.parquet`` (docs/architecture.md).

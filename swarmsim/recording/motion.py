@@ -48,6 +48,7 @@ __all__ = [
     "tick_steps",
     "tracks_from_positions",
     "tracks_from_samples",
+    "tracks_from_segments",
     "tracks_from_trips",
     "transit_points",
 ]
@@ -115,6 +116,22 @@ def tracks_from_samples(samples: PositionSamples) -> VehicleTracks:
         xy=np.stack([samples.x, samples.y], axis=-1).astype(np.float32),
         state=lookup[np.asarray(samples.state)],
     )
+
+
+def tracks_from_segments(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTracks:
+    """Vehicle tracks at ``ticks`` from ``segments.parquet`` rows (one replicate): exact, as
+    the vehicles' motion is piecewise linear between the segment ends."""
+    from swarmsim.vehicles.positions import sample_segments, segments_from_frame
+
+    _state_ids(frame["state"], "segments")  # an unknown state is an error, not a code -1
+    for col in ("t0", "t1", "ax", "ay", "bx", "by"):
+        values = frame[col].to_numpy(dtype=float)
+        if not np.isfinite(values).all():
+            raise RecordingError("segments", col, values[~np.isfinite(values)][0], "finite")
+    vehicle = frame["vehicle"].to_numpy()
+    if len(frame) and vehicle.min() < 0:
+        raise RecordingError("segments", "vehicle", int(vehicle.min()), "ids >= 0")
+    return tracks_from_samples(sample_segments(segments_from_frame(frame), ticks))
 
 
 def check_tracks(tracks: object, ticks: np.ndarray) -> VehicleTracks:

@@ -29,6 +29,7 @@ from swarmsim.recording.inputs import (
     EVENT_COLUMNS,
     POSITION_COLUMNS,
     ROUTE_COLUMNS,
+    SEGMENT_COLUMNS,
     TRIP_COLUMNS,
     RecordingError,
     check_frame,
@@ -41,6 +42,7 @@ from swarmsim.recording.motion import (
     check_tracks,
     sample_ticks,
     tracks_from_positions,
+    tracks_from_segments,
     tracks_from_trips,
     transit_points,
 )
@@ -63,6 +65,7 @@ def record_run(
     trips_frame: pd.DataFrame | None = None,
     events_frame: pd.DataFrame | None = None,
     vehicle_tracks: VehicleTracks | None = None,
+    segments_frame: pd.DataFrame | None = None,
     storage: np.ndarray | None = None,
     spread: np.ndarray | None = None,
     samples_per_step: int = 4,
@@ -98,6 +101,10 @@ def record_run(
         Vehicle level: positions already sampled at the recording's ``T * samples_per_step
         + 1`` ticks (:func:`~swarmsim.recording.motion.tracks_from_samples`); drawn instead
         of ``positions_frame`` / ``trips_frame`` (the trips still give lost dispatches).
+    segments_frame:
+        Vehicle level: ``segments.parquet`` rows of this replicate, every vehicle's state
+        segments; sampled exactly at the ticks and drawn instead of ``positions_frame`` /
+        ``trips_frame`` (what ``swarmsim run --rerun`` draws, from a file).
     storage, spread:
         ``(T+1,)`` storage function V and spread; computed from ``levels`` when None
         (``V = 0.5 * sum_j (x_j - mean x)^2``, spread = population std of the 2N levels).
@@ -143,6 +150,10 @@ def record_run(
     ticks = sample_ticks(steps, sps)
     if vehicle_tracks is not None:
         plan.tracks = check_tracks(vehicle_tracks, ticks)
+    elif segments_frame is not None and len(segments_frame):
+        plan.tracks = tracks_from_segments(
+            check_frame(segments_frame, "segments", SEGMENT_COLUMNS), ticks
+        )
     elif positions_frame is not None and len(positions_frame):
         trips = (
             check_frame(trips_frame, "trips", TRIP_COLUMNS)

@@ -16,10 +16,21 @@ import pandas as pd
 
 from swarmsim.vehicles.floor import BLOCKED, S_LOADED
 
-__all__ = ["POSITION_STATES", "PositionSamples", "sample_positions", "sample_segments"]
+__all__ = [
+    "POSITION_STATES",
+    "SEGMENT_COLUMNS",
+    "PositionSamples",
+    "sample_positions",
+    "sample_segments",
+    "segments_frame",
+    "segments_from_frame",
+]
 
 #: ``positions.parquet`` states; a vehicle waiting at a full buffer is ``loaded``.
 POSITION_STATES = ("idle", "loaded", "virtual", "empty", "broken")
+
+#: ``segments.parquet`` columns after ``replicate``: one row per state segment.
+SEGMENT_COLUMNS = ("vehicle", "t0", "t1", "state", "route", "ax", "ay", "bx", "by")
 
 
 @dataclass(frozen=True)
@@ -116,3 +127,48 @@ def _frame(time, vehicle, x, y, state, route) -> pd.DataFrame:
             "route": route,
         }
     )
+
+
+def segments_frame(segments: Sequence[np.ndarray]) -> pd.DataFrame:
+    """The state segments of every vehicle as rows :data:`SEGMENT_COLUMNS`, by vehicle, then
+    ``t0``: ``t0``, ``t1`` control steps, ``state`` as in ``positions.parquet`` (waiting at
+    a full buffer is ``loaded``), ``route`` 1-based (0 off the routes), ``a``, ``b`` metres.
+    """
+    rows = [np.asarray(seg, dtype=float).reshape(-1, 8) for seg in segments]
+    vehicle = np.repeat(np.arange(len(rows), dtype=np.int32), [len(r) for r in rows])
+    cols = np.concatenate(rows).T if rows else np.empty((8, 0))
+    state = cols[2].astype(np.int64)
+    state[state == BLOCKED] = POSITION_STATES.index("loaded")
+    return pd.DataFrame(
+        {
+            "vehicle": vehicle,
+            "t0": cols[0],
+            "t1": cols[1],
+            "state": pd.Categorical.from_codes(state, list(POSITION_STATES)),
+            "route": cols[3].astype(np.int32),
+            **{name: cols[4 + k] for k, name in enumerate(("ax", "ay", "bx", "by"))},
+        }
+    )
+
+
+def segments_from_frame(frame: pd.DataFrame) -> list[np.ndarray]:
+    """The per-vehicle ``(S, 8)`` segment arrays of :func:`sample_segments` from
+    :func:`segments_frame` rows of one replicate (the list is indexed by vehicle id; a
+    vehicle without rows gets an empty array). State codes follow :data:`POSITION_STATES`,
+    which agree with the simulator's own codes for those states."""
+    # a zero-length segment comes before the one starting with it (as the simulator wrote them)
+    f = frame.sort_values(["vehicle", "t0", "t1"], kind="stable")
+    vehicle = f["vehicle"].to_numpy(dtype=np.int64)
+    state = pd.Categorical(f["state"].astype(str), categories=list(POSITION_STATES)).codes
+    arr = np.column_stack(
+        [
+            f["t0"].to_numpy(dtype=float),
+            f["t1"].to_numpy(dtype=float),
+            state.astype(float),
+            f["route"].to_numpy(dtype=float),
+            *(f[c].to_numpy(dtype=float) for c in ("ax", "ay", "bx", "by")),
+        ]
+    )
+    n = int(vehicle.max()) + 1 if vehicle.size else 0
+    bounds = np.searchsorted(vehicle, np.arange(n + 1))
+    return [arr[bounds[v] : bounds[v + 1]] for v in range(n)]

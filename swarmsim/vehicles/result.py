@@ -12,7 +12,12 @@ from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 from swarmsim.vehicles.config import VehicleConfig
 from swarmsim.vehicles.floor import KINDS, STATES
-from swarmsim.vehicles.positions import PositionSamples, sample_positions, sample_segments
+from swarmsim.vehicles.positions import (
+    PositionSamples,
+    sample_positions,
+    sample_segments,
+    segments_frame,
+)
 from swarmsim.vehicles.replicate import REASONS, ReplicateRun
 
 __all__ = ["VehicleResult"]
@@ -139,6 +144,20 @@ class VehicleResult:
             return pd.concat(parts, ignore_index=True)
         return sample_positions([], times).assign(replicate=np.int32(0))
 
+    def segments_table(self) -> pd.DataFrame:
+        """Detailed replicates: every vehicle's state segments (``segments.parquet``), from
+        which positions can be sampled at any rate afterwards (``swarmsim rerun``)."""
+        parts = []
+        for run in self._detailed():
+            frame = segments_frame(run.detail["segments"])
+            frame.insert(0, "replicate", np.full(len(frame), run.replicate, dtype=np.int32))
+            parts.append(frame)
+        if parts:
+            return pd.concat(parts, ignore_index=True)
+        empty = segments_frame([])
+        empty.insert(0, "replicate", np.array([], dtype=np.int32))
+        return empty
+
     def position_samples(self, replicate: int, times: np.ndarray) -> PositionSamples:
         """Vehicle positions of detailed replicate ``replicate`` at ``times`` (control steps),
         at any rate: the state segments are kept, not samples (e.g. the rerun recording
@@ -173,6 +192,7 @@ class VehicleResult:
             "trajectories": self.trajectories(),
             "trips": self.trips(),
             "positions": self.positions(),
+            "segments": self.segments_table(),
             "routes": self.routes(),
             "events": self.events(),
         }
