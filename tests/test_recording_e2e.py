@@ -450,3 +450,73 @@ except OSError as exc:
 
 def _listing(d) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
+
+
+def test_a_recording_inside_the_results_directory_survives_its_replacement(tmp_path):
+    """`--rerun` may name a file inside `--out` (a subfolder too). The forked recorder must
+    not write into that directory before the results replace it whole: here the results
+    are written only once the recorder's pending file exists, the order a slow disk or a
+    large run gives (which once lost the recording and ended in a traceback)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "res"
+    args = ["run", "paper/case-1", "--steps", "20", "--out", str(out), "-q"]
+    code = f"""
+import pathlib, sys, time
+import swarmsim.cli.run as run_mod
+from swarmsim.cli.main import main
+real = run_mod.write_parquet
+def after_the_recorder(frame, target):
+    for _ in range(200):  # until the recorder has written its pending file
+        if any("pending" in p.name for p in pathlib.Path({str(tmp_path)!r}).rglob("*")):
+            break
+        time.sleep(0.05)
+    else:
+        sys.exit("no pending file seen")
+    return real(frame, target)
+run_mod.write_parquet = after_the_recorder
+sys.exit(main({args!r} + sys.argv[1:]))
+"""
+    for rrd in (out / "rec" / "run.rrd", out / "run.rrd"):  # a new results directory, then one
+        run = subprocess.run(
+            [sys.executable, "-c", code, "--rerun", str(rrd)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert run.returncode == 0, run.stderr
+        assert table(rrd, "/buffers/pp1/input", "Scalars:scalars").num_rows == 21
+        assert (out / "summary.json").is_file()
+        assert [p for p in tmp_path.rglob("*") if "pending" in p.name] == []
+    assert not (out / "rec").exists()  # the second run replaced the first one's results
+
+
+def test_a_failed_run_removes_the_directories_made_for_its_recording(tmp_path):
+    """A recording into a folder that does not exist yet: when the run fails after the
+    recorder has made that folder, the folder goes with the pending file."""
+    import subprocess
+    import sys
+
+    out, rrd = tmp_path / "res", tmp_path / "new" / "deeper" / "run.rrd"
+    args = ["run", "paper/case-1", "--steps", "20", "--out", str(out), "-q", "--rerun", str(rrd)]
+    code = f"""
+import os, sys, time
+import swarmsim.cli.run as run_mod
+from swarmsim.cli.main import main
+def failing(frame, target):
+    for _ in range(200):  # until the recorder has made the folder and written into it
+        if os.path.isdir({str(rrd.parent)!r}) and os.listdir({str(rrd.parent)!r}):
+            raise OSError("disk full")
+        time.sleep(0.05)
+    sys.exit("the recorder made no folder")
+run_mod.write_parquet = failing
+try:
+    main({args!r})
+except OSError as exc:
+    print("raised", exc)
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("raised disk full")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

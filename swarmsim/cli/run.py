@@ -184,17 +184,46 @@ def run(args: argparse.Namespace) -> int:
     recorder = start_recorder() if args.rerun is not None else None
     # The recorder writes the .rrd under this name first; it becomes FILE.rrd only once the
     # results directory is in place, so a run that fails leaves neither.
-    pending = _pending_name(args.rerun) if recorder is not None else None
+    pending = _pending_name(args.rerun, out) if recorder is not None else None
+    # directories the recorder may create on the way to the pending file (removed again,
+    # when still empty, if the run fails)
+    created = _missing_directories(pending) if pending is not None else []
     try:
         with recorder or contextlib.nullcontext():
             return _run(args, scenario, out, recorder, pending)
     finally:  # after the recorder has stopped: nothing can write it any more
         if pending is not None:
             pending.unlink(missing_ok=True)
+            for directory in created:  # deepest first; only empty ones go
+                with contextlib.suppress(OSError):
+                    directory.rmdir()
 
 
-def _pending_name(rrd: Path) -> Path:
-    return rrd.with_name(f".{rrd.name}.{uuid.uuid4().hex[:12]}.pending.rrd")
+def _pending_name(rrd: Path, out: Path) -> Path:
+    """Where the recorder writes the .rrd first: beside the target, or beside the results
+    directory when the target lies inside it (that directory is replaced whole when the
+    results are committed, and a file written into it meanwhile would go with it)."""
+    # the target's own name is not resolved: a symlink there is replaced, as by atomic_path
+    target, results = rrd.absolute().parent.resolve() / rrd.name, out.expanduser().resolve()
+    where = results.parent if target.is_relative_to(results) else target.parent
+    return where / f".{rrd.name}.{uuid.uuid4().hex[:12]}.pending.rrd"
+
+
+def _missing_directories(path: Path) -> list[Path]:
+    """The ancestors of ``path`` that do not exist yet, deepest first."""
+    return [d for d in path.parents if not d.exists()]
+
+
+def _commit_recording(pending: Path, rrd: Path) -> None:
+    """Move the finished recording to ``rrd`` (the same file system: see _pending_name)."""
+    try:
+        rrd.parent.mkdir(parents=True, exist_ok=True)  # e.g. a folder inside --out
+        os.replace(pending, rrd)
+    except OSError as exc:
+        raise SwarmsimError(
+            f"--rerun = {str(rrd)!r}: the recording could not be moved into place "
+            f"({exc.strerror or exc}); the results are complete, `swarmsim rerun` records them"
+        ) from None
 
 
 def _run(
@@ -243,7 +272,7 @@ def _run(
     rrd: Path | None = None
     if recorder is not None:
         recorder.result()
-        os.replace(pending, args.rerun)
+        _commit_recording(pending, args.rerun)
         rrd = args.rerun
     elif job is not None:
         rrd = record_replicate(out, args.rerun, **job)
