@@ -520,3 +520,29 @@ except OSError as exc:
     assert run.returncode == 0, run.stderr
     assert run.stdout.startswith("raised disk full")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_recorder_killed_midway_is_a_clear_error_and_the_results_stay(tmp_path):
+    """The recorder process killed outright (as the OOM killer would): exit 2 with a message
+    that says the results are complete and how to record them, not a traceback."""
+    import subprocess
+    import sys
+
+    out, rrd = tmp_path / "res", tmp_path / "run.rrd"
+    code = f"""
+import os, signal, sys
+import swarmsim.cli.run as run_mod
+from swarmsim.cli.main import main
+def record_replicate(*args, **kwargs):  # what the forked recorder runs: it dies
+    os.kill(os.getpid(), signal.SIGKILL)
+run_mod.record_replicate = record_replicate
+sys.exit(main(["run", "paper/case-1", "--steps", "20", "--out", {str(out)!r}, "-q",
+               "--rerun", {str(rrd)!r}]))
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2, run.stderr
+    assert "ended unexpectedly (exit code -9)" in run.stderr
+    assert f"the results in {out} are complete" in run.stderr
+    assert "Traceback" not in run.stderr
+    assert (out / "summary.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]

@@ -22,7 +22,7 @@ from swarmsim.cli.common import (
 )
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
-from swarmsim.recording.background import RecorderProcess, start_recorder
+from swarmsim.recording.background import RecorderEnded, RecorderProcess, start_recorder
 from swarmsim.recording.inputs import RESULT_TABLES, check_rrd_target, check_samples_per_step
 
 __all__ = ["register", "run"]
@@ -271,7 +271,13 @@ def _run(
         write_json(summary, stage / "summary.json")
     rrd: Path | None = None
     if recorder is not None:
-        recorder.result()
+        try:
+            recorder.result()
+        except RecorderEnded as exc:  # killed (e.g. out of memory): the results are fine
+            raise SwarmsimError(
+                f"--rerun = {str(args.rerun)!r}: {exc}; the results in {out} are complete, "
+                f"`swarmsim rerun {out} --out FILE.rrd` records them"
+            ) from None
         _commit_recording(pending, args.rerun)
         rrd = args.rerun
     elif job is not None:

@@ -42,7 +42,7 @@ from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import Any, TypeVar
 
-__all__ = ["RecorderProcess", "can_fork_recorder", "start_recorder"]
+__all__ = ["RecorderEnded", "RecorderProcess", "can_fork_recorder", "start_recorder"]
 
 T = TypeVar("T")
 
@@ -51,6 +51,10 @@ CLOSE_TIMEOUT_S = 5.0
 
 #: ``prctl`` option: the signal the kernel sends this process when its parent dies (Linux).
 _PR_SET_PDEATHSIG = 1
+
+
+class RecorderEnded(RuntimeError):
+    """The recorder process ended without replying (killed, e.g. by the OOM killer)."""
 
 
 def _usable_cpus() -> int:
@@ -127,7 +131,7 @@ class RecorderProcess:
     def _ended(self) -> None:
         self._process.join(CLOSE_TIMEOUT_S)  # its pipe closes a moment before it is reaped
         code = self._process.exitcode
-        raise RuntimeError(f"the recorder process ended unexpectedly (exit code {code})") from None
+        raise RecorderEnded(f"the recorder process ended unexpectedly (exit code {code})") from None
 
     def close(self, wait: bool = True) -> None:
         """Tell the child to leave and wait for it; with ``wait=False`` stop it at once
