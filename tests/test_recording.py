@@ -763,13 +763,22 @@ def test_tracks_from_samples_maps_states_by_name():
 
 @pytest.mark.parametrize(
     "column, value",
-    [("state", "parked"), ("t1", np.nan), ("ax", np.inf), ("vehicle", -1)],
+    [
+        ("state", "parked"),
+        ("t1", np.nan),
+        ("ax", np.inf),
+        ("vehicle", -1),
+        ("t1", -1.0),  # ends before it starts
+        ("t0", 2.5),  # a gap after the first segment, which ends at 2
+    ],
 )
 def test_bad_segments_name_the_column(tmp_path, cyc4, column, value):
     from swarmsim.vehicles.positions import segments_frame
 
-    seg = np.array([[0.0, T, 1, 1, 0.0, 0.0, 1.0, 0.0]])
+    seg = np.array([[0.0, 2.0, 1, 1, 0.0, 0.0, 1.0, 0.0], [2.0, T, 0, 0, 1.0, 0.0, 1.0, 0.0]])
     frame = segments_frame([seg])
+    if column == "t0":
+        frame = frame.iloc[::-1].reset_index(drop=True)  # row 0 is the second segment
     args = {"factory": cyc4, "levels": synthetic_levels(T, 8), "steps": T}
     record_run(tmp_path / "good.rrd", **args, segments_frame=frame)  # the frame is valid
     bad = frame.astype({"state": str}) if column == "state" else frame.copy()

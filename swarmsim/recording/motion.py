@@ -118,6 +118,11 @@ def tracks_from_samples(samples: PositionSamples) -> VehicleTracks:
     )
 
 
+#: Steps by which one segment of a vehicle may start after or before the previous one ends
+#: (the simulator writes them end to end, exactly; float rounding allowed).
+SEGMENT_JOIN_TOLERANCE = 1e-9
+
+
 def tracks_from_segments(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTracks:
     """Vehicle tracks at ``ticks`` from ``segments.parquet`` rows (one replicate): exact, as
     the vehicles' motion is piecewise linear between the segment ends."""
@@ -131,7 +136,17 @@ def tracks_from_segments(frame: pd.DataFrame, ticks: np.ndarray) -> VehicleTrack
     vehicle = frame["vehicle"].to_numpy()
     if len(frame) and vehicle.min() < 0:
         raise RecordingError("segments", "vehicle", int(vehicle.min()), "ids >= 0")
-    return tracks_from_samples(sample_segments(segments_from_frame(frame), ticks))
+    segments = segments_from_frame(frame)
+    for seg in segments:  # a backward or broken track would be drawn as jumps, silently
+        if len(seg) and (seg[:, 1] < seg[:, 0]).any():
+            raise RecordingError("segments", "t1", float(seg[seg[:, 1] < seg[:, 0], 1][0]), ">= t0")
+        gap = np.abs(seg[1:, 0] - seg[:-1, 1]) > SEGMENT_JOIN_TOLERANCE
+        if gap.any():
+            k = int(np.flatnonzero(gap)[0]) + 1
+            raise RecordingError(
+                "segments", "t0", float(seg[k, 0]), f"t1 of the segment before ({seg[k - 1, 1]})"
+            )
+    return tracks_from_samples(sample_segments(segments, ticks))
 
 
 def check_tracks(tracks: object, ticks: np.ndarray) -> VehicleTracks:
