@@ -53,8 +53,8 @@ def record_directory(
     ``factory`` overrides the factory read from ``scenario.toml``; ``scenario``, the run's
     scenario when the caller has it, stands for ``scenario.toml`` altogether (its factory,
     unless ``factory`` is given, and its disturbances). ``tables`` maps result
-    file names without ``.parquet`` (``trajectories``, ``routes``, ``positions``, ``trips``,
-    ``events``) to frames already in memory, e.g. the ``result.tables()`` that ``swarmsim
+    file names without ``.parquet`` (:data:`RESULT_TABLES`: ``trajectories``, ``routes``,
+    ``positions``, ``segments``, ``trips``, ``events``) to frames already in memory, e.g. the ``result.tables()`` that ``swarmsim
     run`` has just written: those files are then not read back (``None`` for a table the
     run does not have: the file is not looked for either). ``vehicle_tracks`` are
     vehicle positions already sampled at the recording's ticks (see :func:`record_run`);
