@@ -546,3 +546,18 @@ sys.exit(main(["run", "paper/case-1", "--steps", "20", "--out", {str(out)!r}, "-
     assert "Traceback" not in run.stderr
     assert (out / "summary.json").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+def test_swarmsim_rerun_reads_positions_only_without_segments(tmp_path, capsys):
+    """positions.parquet (the larger file) is not read when segments.parquet is there: a
+    broken positions file does not matter then; without the segments it is the source, and
+    its error names it."""
+    out = tmp_path / "res"
+    args = ["run", "paper/case-2-3", "--model", "vehicle", "--fleet", "10", "--steps", "20"]
+    assert main([*args, "--out", str(out), "-q"]) == 0
+    (out / "positions.parquet").write_text("not parquet")
+    assert main(["rerun", str(out), "--out", str(tmp_path / "a.rrd"), "-q"]) == 0
+    (out / "segments.parquet").unlink()
+    assert main(["rerun", str(out), "--out", str(tmp_path / "b.rrd"), "-q"]) == 2
+    assert f"{out / 'positions.parquet'}" in capsys.readouterr().err
+    assert not (tmp_path / "b.rrd").exists()

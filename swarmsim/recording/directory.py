@@ -102,8 +102,10 @@ def record_directory(
     delays = _delays(design, factory, root / "summary.json")
     # The vehicles' motion from the best source there is: tracks given, else the exact state
     # segments, else the position samples (what a directory written before segments has).
+    # Segments are looked at before positions, so that positions.parquet (the larger file)
+    # is not read when they are there.
     frames = dict.fromkeys(RESULT_TABLES[1:])
-    for name in RESULT_TABLES[1:]:
+    for name in ("routes", "segments", "positions", "trips", "events"):
         motion = name in ("segments", "positions")
         if motion and (vehicle_tracks is not None or frames["segments"] is not None):
             continue
