@@ -109,3 +109,13 @@ def test_segments_table_round_trip_samples_the_same():
         got = sample_segments(segments_from_frame(rows), times)
         for field in ("vehicles", "x", "y", "state", "route"):
             np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
+
+
+def test_the_recording_checks_the_columns_the_vehicle_level_writes():
+    """segments.parquet's columns are named twice: where they are written and where a
+    recording checks them (swarmsim.recording.inputs must not import the vehicle level)."""
+    from swarmsim.recording import inputs
+    from swarmsim.vehicles import positions
+
+    assert inputs.SEGMENT_COLUMNS == positions.SEGMENT_COLUMNS
+    assert tuple(positions.segments_frame([]).columns) == positions.SEGMENT_COLUMNS
