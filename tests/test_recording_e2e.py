@@ -349,8 +349,13 @@ def test_an_unusable_rerun_target_is_refused_before_the_run(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
     # the results directory itself, not there yet: it would be one when the recording starts
     res = tmp_path / "res"
-    assert main(["run", "paper/case-1", "--out", str(res), "--rerun", str(res)]) == 2
-    assert "the results directory; name a file" in capsys.readouterr().err
+    for same in (res, tmp_path / "res" / ".." / "res"):
+        assert main(["run", "paper/case-1", "--out", str(res), "--rerun", str(same)]) == 2
+        assert "the results directory; name a file" in capsys.readouterr().err
+    # nor one of its files, which the recording would replace
+    for name in ("summary.json", "trajectories.parquet", "segments.parquet"):
+        assert main(["run", "paper/case-1", "--out", str(res), "--rerun", str(res / name)]) == 2
+        assert "a file of the results directory; name another" in capsys.readouterr().err
     assert not res.exists()
 
 

@@ -176,8 +176,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = load(args.scenario)
     out = args.out or Path("results") / scenario.name
     check_output_directory(out)  # before the simulation, not after it
-    if args.rerun is not None and args.rerun.absolute() == out.absolute():
-        raise SwarmsimError(f"--rerun = {str(args.rerun)!r}: the results directory; name a file")
+    if args.rerun is not None:
+        _check_rrd_beside_results(args.rerun, out)
     steps = scenario.steps if args.steps is None else args.steps
     _check_memory(args.replicates, steps, scenario.factory.n_buffers)
     # Forked before the simulation, so that rerun is imported while the run simulates.
@@ -199,12 +199,33 @@ def run(args: argparse.Namespace) -> int:
                     directory.rmdir()
 
 
+#: The files ``swarmsim run`` writes into its results directory (the tables it has among them).
+RESULT_FILES = (*(f"{name}.parquet" for name in RESULT_TABLES), "summary.json", "scenario.toml")
+
+
+def _check_rrd_beside_results(rrd: Path, out: Path) -> None:
+    """SwarmsimError when the recording would be the results directory or one of its files."""
+    target, results = _real(rrd), out.expanduser().resolve()
+    if target == results:
+        raise SwarmsimError(f"--rerun = {str(rrd)!r}: the results directory; name a file")
+    if target.parent == results and target.name in RESULT_FILES:
+        raise SwarmsimError(
+            f"--rerun = {str(rrd)!r}: a file of the results directory; name another "
+            f"(not {', '.join(RESULT_FILES)})"
+        )
+
+
+def _real(path: Path) -> Path:
+    """``path`` with its directory resolved; the name itself is not (a symlink there is
+    replaced, as by :func:`swarmsim.io.atomic_path`)."""
+    return path.absolute().parent.resolve() / path.name
+
+
 def _pending_name(rrd: Path, out: Path) -> Path:
     """Where the recorder writes the .rrd first: beside the target, or beside the results
     directory when the target lies inside it (that directory is replaced whole when the
     results are committed, and a file written into it meanwhile would go with it)."""
-    # the target's own name is not resolved: a symlink there is replaced, as by atomic_path
-    target, results = rrd.absolute().parent.resolve() / rrd.name, out.expanduser().resolve()
+    target, results = _real(rrd), out.expanduser().resolve()
     where = results.parent if target.is_relative_to(results) else target.parent
     return where / f".{rrd.name}.{uuid.uuid4().hex[:12]}.pending.rrd"
 
