@@ -566,3 +566,17 @@ def test_swarmsim_rerun_reads_positions_only_without_segments(tmp_path, capsys):
     assert main(["rerun", str(out), "--out", str(tmp_path / "b.rrd"), "-q"]) == 2
     assert f"{out / 'positions.parquet'}" in capsys.readouterr().err
     assert not (tmp_path / "b.rrd").exists()
+
+
+def test_swarmsim_rerun_does_not_overwrite_a_result_file(tmp_path, capsys):
+    """`swarmsim rerun DIR --out DIR/summary.json` would replace the run's summary with the
+    recording: refused (exit 2) naming the option; the directory stays as it was."""
+    out = tmp_path / "res"
+    assert main(["run", "paper/case-1", "--steps", "5", "--out", str(out), "-q"]) == 0
+    before = _listing(out)
+    for name in ("summary.json", "routes.parquet"):
+        assert main(["rerun", str(out), "--out", str(out / name), "-q"]) == 2
+        assert "swarmsim rerun: --out = " in capsys.readouterr().err
+    assert _listing(out) == before
+    assert main(["rerun", str(out), "-q"]) == 0  # the default, DIR/recording.rrd, is fine
+    assert (out / "recording.rrd").is_file()

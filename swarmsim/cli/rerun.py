@@ -43,10 +43,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     # Imported here: rerun takes about half a second to import, which other commands skip.
     from swarmsim.recording import record_directory
-    from swarmsim.recording.inputs import check_rrd_target, check_samples_per_step
+    from swarmsim.recording.inputs import (
+        RESULT_FILES,
+        RecordingError,
+        check_rrd_target,
+        check_samples_per_step,
+    )
 
     out = args.out if args.out is not None else args.dir / "recording.rrd"
     check_rrd_target(out, "swarmsim rerun", "--out")
+    if out.absolute().parent.resolve() == args.dir.resolve() and out.name in RESULT_FILES:
+        raise RecordingError(
+            "swarmsim rerun", "--out", str(out), f"a name other than {', '.join(RESULT_FILES)}"
+        )
     check_samples_per_step(args.samples_per_step, "swarmsim rerun")
     path = record_directory(
         args.dir,

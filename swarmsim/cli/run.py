@@ -23,7 +23,12 @@ from swarmsim.cli.common import (
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
 from swarmsim.recording.background import RecorderEnded, RecorderProcess, start_recorder
-from swarmsim.recording.inputs import RESULT_TABLES, check_rrd_target, check_samples_per_step
+from swarmsim.recording.inputs import (
+    RESULT_FILES,
+    RESULT_TABLES,
+    check_rrd_target,
+    check_samples_per_step,
+)
 
 __all__ = ["register", "run"]
 
@@ -197,10 +202,6 @@ def run(args: argparse.Namespace) -> int:
             for directory in created:  # deepest first; only empty ones go
                 with contextlib.suppress(OSError):
                     directory.rmdir()
-
-
-#: The files ``swarmsim run`` writes into its results directory (the tables it has among them).
-RESULT_FILES = (*(f"{name}.parquet" for name in RESULT_TABLES), "summary.json", "scenario.toml")
 
 
 def _check_rrd_beside_results(rrd: Path, out: Path) -> None:

@@ -21,6 +21,7 @@ __all__ = [
     "EVENT_KINDS",
     "MAX_SAMPLES_PER_STEP",
     "POSITION_COLUMNS",
+    "RESULT_FILES",
     "RESULT_TABLES",
     "ROUTE_COLUMNS",
     "SEGMENT_COLUMNS",
@@ -39,6 +40,9 @@ __all__ = [
 MAX_SAMPLES_PER_STEP = 100
 #: The result files a recording reads (docs/architecture.md), without ``.parquet``.
 RESULT_TABLES = ("trajectories", "routes", "positions", "segments", "trips", "events")
+#: Every file ``swarmsim run`` may write into a results directory (a recording must not
+#: take one of these names there).
+RESULT_FILES = (*(f"{name}.parquet" for name in RESULT_TABLES), "summary.json", "scenario.toml")
 ROUTE_COLUMNS = ("step", "route", "u_c", "u_a")
 POSITION_COLUMNS = ("time", "vehicle", "x", "y", "state", "route")
 SEGMENT_COLUMNS = ("vehicle", "t0", "t1", "state", "route", "ax", "ay", "bx", "by")
