@@ -18,6 +18,12 @@ from swarmsim.errors import ScenarioError
 from swarmsim.recording.inputs import RecordingError
 
 
+def _assert_ok(run: subprocess.CompletedProcess) -> None:
+    """The script ran to its end: exit 0 and its one line ``ok``."""
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split() == ["ok"]
+
+
 def _python(code: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=120
@@ -77,8 +83,7 @@ def test_recorder_runs_calls_in_a_child_that_has_rerun():
         print("ok")
         """
     )
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.split() == ["ok"]
+    _assert_ok(run)
 
 
 def test_recorder_failures_are_reported():
@@ -110,8 +115,7 @@ def test_recorder_failures_are_reported():
         print("ok")
         """
     )
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.split() == ["ok"]
+    _assert_ok(run)
 
 
 @pytest.mark.parametrize(
@@ -165,8 +169,7 @@ def test_an_exception_that_does_not_unpickle_is_reported_with_its_traceback():
         print("ok")
         """
     )
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.split() == ["ok"]
+    _assert_ok(run)
 
 
 def test_ctrl_c_stops_the_recorder_at_once_and_leaves_no_partial_file(tmp_path):
