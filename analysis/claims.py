@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from analysis.stats import Estimate, ci_separated
+from swarmsim.analysis.stats import Estimate, ci_separated
 
 __all__ = [
     "CLAIMS",

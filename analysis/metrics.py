@@ -14,7 +14,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import pandas as pd
 
-from analysis.stats import Estimate, mean_ci
+from swarmsim.analysis.stats import Estimate, mean_ci
 
 __all__ = [
     "FLUCTUATION_WINDOW",

@@ -23,9 +23,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from analysis import metrics as mt
-from analysis.claims import CLAIMS, COMPARABLE, FAMILY_ALPHA, SETTLE_TOLERANCES, evaluate_claims
-from analysis.stats import Estimate, mean_ci
+from swarmsim.analysis import metrics as mt
+from swarmsim.analysis.claims import CLAIMS, COMPARABLE, FAMILY_ALPHA, SETTLE_TOLERANCES, evaluate_claims
+from swarmsim.analysis.stats import Estimate, mean_ci
 from swarmsim import io as sio
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.plotting import plot_ensemble, plot_realization
@@ -218,7 +218,7 @@ def run_paper(
         del levels  # the full ensembles are not kept: 7 cases x R x 301 x 12 floats
     verdicts: dict[str, dict] = {}
     if checks:
-        from analysis.checks import run_checks
+        from swarmsim.analysis.checks import run_checks
 
         for case, run in runs.items():
             if progress:

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.patches import Patch
 
-from analysis.compare import compare_levels
+from swarmsim.analysis.compare import compare_levels
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.scenario.model import Scenario
 

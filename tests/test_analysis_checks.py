@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from analysis.checks import (
+from swarmsim.analysis.checks import (
     HOLDS,
     NOT_APPLICABLE,
     VIOLATED,
@@ -22,7 +22,7 @@ from analysis.checks import (
     prop8_check,
     run_checks,
 )
-from analysis.checks.plant import route_plant
+from swarmsim.analysis.checks.plant import route_plant
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.cli.main import main
 from swarmsim.scenario import load_scenario

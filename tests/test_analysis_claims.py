@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from analysis.claims import (
+from swarmsim.analysis.claims import (
     CLAIMS,
     COMPARISON_METRICS,
     FAMILY_ALPHA,
@@ -17,7 +17,7 @@ from analysis.claims import (
     evaluate_claims,
     judgment_level,
 )
-from analysis.stats import Estimate, mean_ci
+from swarmsim.analysis.stats import Estimate, mean_ci
 
 
 def est(mean: float, half: float, n: int = 100) -> Estimate:

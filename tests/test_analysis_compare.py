@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.compare import compare_levels, compare_models
-from analysis.sweep import answer, physical_sweep
+from swarmsim.analysis.compare import compare_levels, compare_models
+from swarmsim.analysis.sweep import answer, physical_sweep
 from swarmsim.cli.main import main
 from swarmsim.scenario import load_scenario
 from swarmsim.vehicles import simulate_vehicles

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import metrics as m
-from analysis.stats import ci_separated, mean_ci, standardized_mean_difference
+from swarmsim.analysis import metrics as m
+from swarmsim.analysis.stats import ci_separated, mean_ci, standardized_mean_difference
 
 
 def tidy(levels: np.ndarray) -> pd.DataFrame:

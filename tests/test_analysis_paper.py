@@ -10,8 +10,8 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from analysis.paper import CASES, run_paper, write_paper
-from analysis.stats import ci_separated
+from swarmsim.analysis.paper import CASES, run_paper, write_paper
+from swarmsim.analysis.stats import ci_separated
 from swarmsim.cli.main import main
 
 #: Supported by the fluctuation metric (temporal sd over steps 250-300).

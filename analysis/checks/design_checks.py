@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
+from swarmsim.analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
 from swarmsim.control.actuator import actuate
 from swarmsim.theory.design import Design
 from swarmsim.theory.local import local_certificate

@@ -26,8 +26,8 @@ import numpy as np
 import pandas as pd
 from scipy import optimize
 
-from analysis.checks.plant import RoutePlant, route_plant
-from analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
+from swarmsim.analysis.checks.plant import RoutePlant, route_plant
+from swarmsim.analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design

@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from analysis.checks.drift_checks import delay_mismatches, random_levels
-from analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
+from swarmsim.analysis.checks.drift_checks import delay_mismatches, random_levels
+from swarmsim.analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 from swarmsim.theory.drift import augmented_system, drift_compensated, drift_no_delay

@@ -65,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.checks import run_checks  # only the CLI imports the analysis layer
+    from swarmsim.analysis.checks import run_checks  # only the CLI imports the analysis layer
 
     if args.random_states < 1:
         raise SwarmsimError(f"--random-states = {args.random_states}: must be >= 1")

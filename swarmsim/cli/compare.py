@@ -95,8 +95,8 @@ def _steps(text: str) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     # Only the CLI imports the analysis layer.
-    from analysis.compare import compare_models
-    from analysis.sweep import PREDICT_TOL, answer, physical_sweep, sweep_figure
+    from swarmsim.analysis.compare import compare_models
+    from swarmsim.analysis.sweep import PREDICT_TOL, answer, physical_sweep, sweep_figure
     from swarmsim.vehicles import VehicleConfig
 
     check_output_directory(args.out)  # before the long computation, not after it

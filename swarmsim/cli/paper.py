@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from analysis.paper import run_paper, write_paper  # only the CLI imports the analysis layer
+    from swarmsim.analysis.paper import run_paper, write_paper  # only the CLI imports the analysis layer
 
     if args.replicates < 2:
         raise SwarmsimError(
