@@ -30,9 +30,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis import metrics as mt
 from swarmsim.analysis.stats import standardized_mean_difference
-from swarmsim.aggregate import simulate_aggregate
 from swarmsim.scenario.model import Scenario
 
 __all__ = [

@@ -23,11 +23,17 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from swarmsim.analysis import metrics as mt
-from swarmsim.analysis.claims import CLAIMS, COMPARABLE, FAMILY_ALPHA, SETTLE_TOLERANCES, evaluate_claims
-from swarmsim.analysis.stats import Estimate, mean_ci
 from swarmsim import io as sio
 from swarmsim.aggregate import simulate_aggregate
+from swarmsim.analysis import metrics as mt
+from swarmsim.analysis.claims import (
+    CLAIMS,
+    COMPARABLE,
+    FAMILY_ALPHA,
+    SETTLE_TOLERANCES,
+    evaluate_claims,
+)
+from swarmsim.analysis.stats import Estimate, mean_ci
 from swarmsim.plotting import plot_ensemble, plot_realization
 from swarmsim.scenario import load_scenario
 from swarmsim.scenario.model import Scenario

@@ -30,8 +30,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.patches import Patch
 
-from swarmsim.analysis.compare import compare_levels
 from swarmsim.aggregate import simulate_aggregate
+from swarmsim.analysis.compare import compare_levels
 from swarmsim.scenario.model import Scenario
 
 __all__ = ["PREDICT_TOL", "answer", "default_sweep", "physical_sweep", "sweep_figure"]

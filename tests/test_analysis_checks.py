@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis.checks import (
     HOLDS,
     NOT_APPLICABLE,
@@ -23,7 +24,6 @@ from swarmsim.analysis.checks import (
     run_checks,
 )
 from swarmsim.analysis.checks.plant import route_plant
-from swarmsim.aggregate import simulate_aggregate
 from swarmsim.cli.main import main
 from swarmsim.scenario import load_scenario
 from swarmsim.theory import design

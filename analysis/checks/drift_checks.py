@@ -26,9 +26,9 @@ import numpy as np
 import pandas as pd
 from scipy import optimize
 
+from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis.checks.plant import RoutePlant, route_plant
 from swarmsim.analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
-from swarmsim.aggregate import simulate_aggregate
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 from swarmsim.theory.drift import drift_no_delay

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarmsim.analysis.checks.design_checks import local_check, network_check, osp_check, prop8_check
+from swarmsim.analysis.checks.design_checks import (
+    local_check,
+    network_check,
+    osp_check,
+    prop8_check,
+)
 from swarmsim.analysis.checks.drift_checks import ADVERSARIAL_STARTS, RANDOM_STATES, drift_checks
 from swarmsim.analysis.checks.montecarlo import MC_REPLICATES, Simulator, montecarlo_check
 from swarmsim.analysis.checks.result import CheckReport

@@ -48,7 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from swarmsim.analysis.paper import run_paper, write_paper  # only the CLI imports the analysis layer
+    from swarmsim.analysis.paper import (  # only the CLI imports the analysis layer
+        run_paper,
+        write_paper,
+    )
 
     if args.replicates < 2:
         raise SwarmsimError(
