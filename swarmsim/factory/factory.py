@@ -4,7 +4,7 @@ A factory is a directed graph. Each node is a PP with an input buffer and an out
 buffer; each edge ``s -> d`` is a route that carries one unit of material at a time
 from the output buffer of PP ``s`` to the input buffer of PP ``d``.
 
-Conventions (see ``shared/paper/NOTES.md``):
+Conventions (see ``docs/theory.md``, section 1):
 
 * PPs are indexed ``0 .. N-1`` internally and shown ``1 .. N`` to users.
 * The stacked state is ``x = [x_I^1, x_O^1, x_I^2, x_O^2, ...]`` (length ``2N``),
@@ -317,7 +317,7 @@ class Factory:
 
     @cached_property
     def B(self) -> sp.csr_matrix:
-        """``(2N, M)`` incidence matrix of the NOTES.md convention (sparse)."""
+        """``(2N, M)`` incidence matrix of the docs/theory.md convention (sparse)."""
         m = self.n_routes
         rows = np.concatenate([input_row(self.route_dest), output_row(self.route_source)])
         cols = np.concatenate([np.arange(m), np.arange(m)])

@@ -2,7 +2,7 @@
 
 Given the state, the next state is affine in the actuator outputs ``u_a``, and the
 actuators of different routes draw independently, so with ``mu = E[u_a] = u_c`` and
-``E[u_a u_a^T] = mu mu^T - diag(mu^2) + diag(|mu|)`` (NOTES.md) the conditional expectation
+``E[u_a u_a^T] = mu mu^T - diag(mu^2) + diag(|mu|)`` (docs/theory.md, section 2) the conditional expectation
 ``E[V(x(t+1)) | x(t)]`` of a quadratic ``V`` is exact, with no sampling:
 
     E[0.5 x+^T P x+] = 0.5 m^T P m + 0.5 sum_e (H^T P H)_ee (|mu_e| - mu_e^2),

@@ -2,7 +2,7 @@
 
 With output ``y = x`` and storage ``V = 0.5 x^T x``, PP ``i`` is
 ``(0, gamma I, 0.5 I)`` dissipative iff ``gamma >= gamma_m = 1 / (2 (1 - h))``
-(NOTES.md: eigen-directions [1, 1] and [1, -1] of ``A^i``).
+(docs/theory.md, section 3: eigen-directions [1, 1] and [1, -1] of ``A^i``).
 """
 
 from __future__ import annotations
