@@ -50,6 +50,7 @@ def simulate_aggregate(
     backend: str = "compiled",
     threads: int | None = None,
     progress: Callable[[int], None] | None = None,
+    first_replicate: int = 0,
 ) -> AggregateResult:
     """Simulate ``replicates`` independent realizations of the aggregate model.
 
@@ -62,10 +63,16 @@ def simulate_aggregate(
     seed:
         Root seed (default: the scenario's). Replicate ``r`` uses child ``r`` of
         ``SeedSequence(seed)``, so its result does not depend on R, the backend or threads.
+    first_replicate:
+        Index of the first replicate simulated: the run computes replicates
+        ``first_replicate .. first_replicate + replicates - 1`` of the ensemble. Runs of
+        consecutive chunks concatenate bit for bit to the run of all of them at once (the
+        sweep's tasks rely on this).
     steps:
         Number of control steps T (default: the scenario's).
     detail:
-        Replicates whose ``u_c`` and ``u_a`` are kept.
+        Replicates whose ``u_c`` and ``u_a`` are kept (ensemble indices; those outside this
+        chunk are ignored).
     design_override:
         Use this design instead of running the scenario's design procedure.
     backend:
@@ -79,20 +86,26 @@ def simulate_aggregate(
     seed, steps = scenario.run_parameters(seed, steps, replicates)
     if backend not in ("compiled", "numpy"):
         raise ValueError(f"backend = {backend!r}: allowed are 'compiled', 'numpy'")
-    detail = tuple(sorted({int(k) for k in detail if 0 <= int(k) < replicates}))
+    first = int(first_replicate)
+    if first < 0:
+        raise ValueError(f"first_replicate = {first_replicate!r} must be an integer >= 0")
+    detail = tuple(sorted({int(k) for k in detail if first <= int(k) < first + replicates}))
     dsg = design_override or design(scenario.factory, scenario.control, scenario.transport.delays)
     kern = StepPlan(scenario, dsg, steps)
     m = scenario.factory.n_routes
     u_c = np.zeros((len(detail), steps, m))
     u_a = np.zeros_like(u_c)
-    streams = replicate_streams(seed, replicates, STREAMS if kern.trip_delays else STREAMS[:1])
+    streams = replicate_streams(
+        seed, replicates, STREAMS if kern.trip_delays else STREAMS[:1], first=first
+    )
+    local = tuple(k - first for k in detail)  # the backends number the chunk's rows from 0
     t0 = time.perf_counter()
     if backend == "numpy":
         levels, transit = simulate_numpy(
-            kern, scenario, streams, detail, u_c, u_a, threads, progress
+            kern, scenario, streams, local, u_c, u_a, threads, progress
         )
     else:
-        levels, transit = simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress)
+        levels, transit = simulate_compiled(kern, scenario, streams, local, u_c, u_a, progress)
     wall = time.perf_counter() - t0
     return AggregateResult(
         scenario=scenario,
@@ -106,4 +119,5 @@ def simulate_aggregate(
         route_delays=scenario.transport.delays.copy(),
         wall_s=wall,
         backend=backend,
+        first_replicate=first,
     )

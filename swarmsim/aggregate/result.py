@@ -34,11 +34,14 @@ class AggregateResult:
     in_transit:
         ``(R, T+1)`` units dispatched but not yet arrived (negative for virtual -1 units).
     detail:
-        Replicate indices for which ``u_c`` and ``u_a`` are kept.
+        Replicate indices (in the ensemble) for which ``u_c`` and ``u_a`` are kept.
     u_c, u_a:
         ``(len(detail), T, M)`` controller outputs and actuator draws of the detailed replicates.
     wall_s:
         Wall time of the simulation, seconds.
+    first_replicate:
+        Ensemble index of the first replicate (row 0 of ``levels``): a chunk of a larger
+        ensemble numbers its replicates ``first_replicate ..`` in its tables.
     """
 
     scenario: Scenario
@@ -53,6 +56,7 @@ class AggregateResult:
     wall_s: float = 0.0
     backend: str = "compiled"
     model: str = field(default="aggregate")
+    first_replicate: int = 0
 
     @property
     def replicates(self) -> int:
@@ -74,7 +78,7 @@ class AggregateResult:
 
     def trajectories(self) -> pd.DataFrame:
         """Tidy frame: ``replicate, step, pp, buffer, level``."""
-        return levels_frame(self.levels)
+        return levels_frame(self.levels, first=self.first_replicate)
 
     def trajectory_batches(self, rows: int = BATCH_ROWS) -> Iterator[pd.DataFrame]:
         """:meth:`trajectories` in consecutive blocks of whole replicates (about ``rows`` rows
@@ -82,7 +86,7 @@ class AggregateResult:
         r, t1, nb = self.levels.shape
         per = max(1, rows // (t1 * nb))
         for a in range(0, r, per):
-            yield levels_frame(self.levels[a : a + per], first=a)
+            yield levels_frame(self.levels[a : a + per], first=self.first_replicate + a)
 
     def routes_frame(self) -> pd.DataFrame:
         """Tidy frame of the detailed replicates: ``replicate, step, route, u_c, u_a``."""

@@ -74,7 +74,10 @@ class VehicleResult:
         r, t1, nb = self.levels.shape
         return pd.DataFrame(
             {
-                "replicate": np.repeat(np.arange(r, dtype=np.int32), t1 * nb),
+                # ensemble indices (a chunk of a larger ensemble does not start at 0)
+                "replicate": np.repeat(
+                    np.array([run.replicate for run in self.runs], dtype=np.int32), t1 * nb
+                ),
                 "step": np.tile(np.repeat(np.arange(t1, dtype=np.int32), nb), r),
                 "pp": np.tile(np.repeat(np.arange(1, nb // 2 + 1, dtype=np.int32), 2), r * t1),
                 "buffer": pd.Categorical.from_codes(

@@ -75,6 +75,7 @@ def simulate_vehicles(
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
     *,
+    first_replicate: int = 0,
     _delay_offset: int = 0,
 ) -> VehicleResult:
     """Simulate ``replicates`` independent realizations of the vehicle level.
@@ -91,7 +92,11 @@ def simulate_vehicles(
     config, mode, fleet:
         The vehicle configuration, and overrides of its mode and fleet size.
     detail:
-        Replicates for which routes, positions and events are kept.
+        Replicates for which routes, positions and events are kept (ensemble indices).
+    first_replicate:
+        Ensemble index of the first replicate: the run computes replicates
+        ``first_replicate .. first_replicate + replicates - 1``, the same ones, bit for bit,
+        as a run of more replicates from 0 computes at those indices.
     workers:
         Processes; ``> 1`` runs chunks of replicates in a ``ProcessPoolExecutor``.
     progress:
@@ -110,16 +115,20 @@ def simulate_vehicles(
     if config.mode == "aggregate" or config.fleet is None:
         _check_auto_fleet(scenario, config, _delay_offset)
     dsg = design(scenario.factory, scenario.control, scenario.transport.delays)
-    detail_set = frozenset(int(k) for k in detail if 0 <= int(k) < replicates)
+    first = int(first_replicate)
+    if first < 0:
+        raise ValueError(f"first_replicate = {first_replicate!r} must be an integer >= 0")
+    detail_set = frozenset(int(k) for k in detail if first <= int(k) < first + replicates)
     t0 = time.perf_counter()
     workers = max(1, min(int(workers), replicates))
     if workers == 1:
         runs = _run_chunk(
-            scenario, config, dsg, seed, steps, 0, replicates, detail_set, _delay_offset, progress
-        )
+            scenario, config, dsg, seed, steps, first, replicates, detail_set, _delay_offset,
+            progress,
+        )  # fmt: skip
     else:
         size = max(1, math.ceil(replicates / (workers * CHUNKS_PER_WORKER)))
-        starts = list(range(0, replicates, size))
+        starts = list(range(first, first + replicates, size))
         runs = []
         with ProcessPoolExecutor(workers) as pool:
             futures = [
@@ -131,7 +140,7 @@ def simulate_vehicles(
                     seed,
                     steps,
                     a,
-                    min(size, replicates - a),
+                    min(size, first + replicates - a),
                     detail_set,
                     _delay_offset,
                 )
