@@ -1,0 +1,180 @@
+"""What a sweep returns: its points table, each point's run on disk, and a plot."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from swarmsim.sweep.spec import SweepSpec
+
+__all__ = ["PointResult", "SweepResult", "plot_points"]
+
+
+@dataclass(frozen=True)
+class PointResult:
+    """One point's results directory (``DIR/points/<p>/``), read on demand."""
+
+    path: Path
+
+    @cached_property
+    def summary(self) -> dict[str, Any]:
+        return json.loads((self.path / "summary.json").read_text())
+
+    @property
+    def overrides(self) -> dict[str, Any]:
+        return self.summary["overrides"]
+
+    @property
+    def scenario(self):
+        """The point's scenario (its ``scenario.toml``, overrides applied)."""
+        from swarmsim.scenario import load_scenario
+
+        return load_scenario(self.path / "scenario.toml")
+
+    def metrics(self) -> pd.DataFrame:
+        """Per-replicate metrics (``metrics.parquet``)."""
+        return pd.read_parquet(self.path / "metrics.parquet")
+
+    def table(self, name: str) -> pd.DataFrame:
+        """One of the point's tables: ``trajectories``, ``routes``, ... or ``stats``."""
+        file = self.path / f"{name}.parquet"
+        if not file.is_file():
+            have = sorted(p.stem for p in self.path.glob("*.parquet"))
+            raise FileNotFoundError(f"{file}: no table {name!r}; this point has {have}")
+        return pd.read_parquet(file)
+
+    def trajectories(self) -> pd.DataFrame:
+        return self.table("trajectories")
+
+    def levels(self) -> np.ndarray:
+        """``(R, T+1, 2N)`` stock levels (full-trajectory sweeps)."""
+        from swarmsim.analysis.metrics import levels_from_frame
+
+        return levels_from_frame(self.trajectories())
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A finished (or partly failed) sweep in the directory ``out``.
+
+    ``points``: one row per point (``point``, the swept keys, ``<metric>_mean``,
+    ``<metric>_ci_low``, ``<metric>_ci_high``, ``state``).
+    """
+
+    out: Path
+    spec: SweepSpec
+    points: pd.DataFrame
+
+    @property
+    def ok(self) -> bool:
+        """Whether every point succeeded."""
+        return bool((self.points["state"] == "done").all())
+
+    @property
+    def failed(self) -> pd.DataFrame:
+        return self.points[self.points["state"] != "done"]
+
+    def point(self, index: int) -> PointResult:
+        if not 0 <= index < len(self.spec.points):
+            raise IndexError(
+                f"point = {index}: the sweep has points 0..{len(self.spec.points) - 1}"
+            )
+        if self.points.loc[index, "state"] != "done":
+            raise ValueError(f"point {index} did not finish: {self.points.loc[index, 'error']}")
+        return PointResult(self.out / "points" / str(index))
+
+    def plot(self, metric: str, x: str | None = None, y: str | None = None):
+        """A matplotlib Figure of ``metric`` (ensemble mean with its 95% CI) over the swept
+        keys ``x`` (and ``y``): lines with error bars for one key, a heatmap annotated with
+        the CI half-width for two; one panel per value of any other swept key."""
+        return plot_points(self.points, self.spec.keys, metric, x, y)
+
+
+def plot_points(
+    points: pd.DataFrame,
+    keys: tuple[str, ...] | list[str],
+    metric: str,
+    x: str | None = None,
+    y: str | None = None,
+    certified: pd.Series | None = None,
+):
+    """See :meth:`SweepResult.plot`. ``certified`` (bool per row, optional) outlines the
+    points whose design satisfies the stability condition."""
+    from matplotlib.figure import Figure
+
+    keys = list(keys)
+    col = f"{metric}_mean"
+    if col not in points:
+        have = sorted(c[: -len("_mean")] for c in points.columns if c.endswith("_mean"))
+        raise ValueError(f"metric = {metric!r}: the points table has {', '.join(have)}")
+    if not keys:
+        raise ValueError("the sweep has no swept keys to plot against")
+    x = x or keys[0]
+    if y is None and len(keys) > 1 and x != keys[1]:
+        y = keys[1]
+    for k in (x, y):
+        if k is not None and k not in keys:
+            raise ValueError(f"{k!r} is not a swept key; swept are {', '.join(keys)}")
+    rest = [k for k in keys if k not in (x, y)]
+    groups = (
+        [((), points)]
+        if not rest
+        else [(g if isinstance(g, tuple) else (g,), f) for g, f in points.groupby(rest, sort=False)]
+    )
+    fig = Figure(figsize=(5.2 * len(groups), 4.2), layout="constrained")
+    axes = fig.subplots(1, len(groups), squeeze=False)[0]
+    for ax, (values, frame) in zip(axes, groups, strict=True):
+        title = ", ".join(f"{k} = {v}" for k, v in zip(rest, values, strict=True))
+        if y is None:
+            frame = frame.sort_values(x)
+            m = frame[col].to_numpy(float)
+            err = np.vstack([m - frame[f"{metric}_ci_low"], frame[f"{metric}_ci_high"] - m])
+            ax.errorbar(frame[x], m, yerr=err, marker="o", capsize=3)
+            ax.set_xlabel(x)
+            ax.set_ylabel(f"{metric} (mean, 95% CI)")
+        else:
+            _heatmap(fig, ax, frame, metric, x, y, None if certified is None else certified)
+        ax.set_title(title or metric)
+    return fig
+
+
+def _heatmap(fig, ax, frame: pd.DataFrame, metric: str, x: str, y: str, certified) -> None:
+    xs = sorted(frame[x].unique())
+    ys = sorted(frame[y].unique())
+    grid = np.full((len(ys), len(xs)), np.nan)
+    half = np.full_like(grid, np.nan)
+    for _, row in frame.iterrows():
+        i, j = ys.index(row[y]), xs.index(row[x])
+        grid[i, j] = row[f"{metric}_mean"]
+        half[i, j] = (row[f"{metric}_ci_high"] - row[f"{metric}_ci_low"]) / 2
+    im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    fig.colorbar(im, ax=ax, label=f"{metric} (ensemble mean)")
+    for i, j in itertools.product(range(len(ys)), range(len(xs))):
+        if np.isfinite(grid[i, j]):
+            ax.text(
+                j, i, f"{grid[i, j]:.3g}\n±{half[i, j]:.2g}", ha="center", va="center",
+                fontsize=7, color="white",
+            )  # fmt: skip
+    if certified is not None:
+        mask = np.zeros_like(grid, dtype=bool)
+        for idx, row in frame.iterrows():
+            mask[ys.index(row[y]), xs.index(row[x])] = bool(certified.loc[idx])
+        if mask.any():
+            # the region where the design's condition holds: its boundary, cell edges
+            ax.contour(
+                np.arange(len(xs)), np.arange(len(ys)), mask.astype(float), levels=[0.5],
+                colors="red", linewidths=2,
+            )  # fmt: skip
+            ax.plot([], [], color="red", label="stability condition holds inside")
+            ax.legend(loc="upper right", fontsize=7)
+    ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else str(v) for v in xs])
+    ax.set_yticks(range(len(ys)), [f"{v:g}" if isinstance(v, float) else str(v) for v in ys])
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
