@@ -4,7 +4,14 @@ Input is either a tidy trajectories frame (columns ``replicate``, ``step``, ``pp
 ``buffer`` "input"|"output", ``level``; docs/architecture.md) or an array of levels of shape
 ``(R, T+1, 2N)`` in the stacked order ``[x_I^1, x_O^1, x_I^2, ...]``. Every metric is computed
 per replicate; :func:`ensemble_table` turns per-replicate values into ensemble means with 95%
-confidence intervals. Levels are in units of material, time in control steps.
+confidence intervals, and the times to settle or recover (which some replicates never reach)
+into the fraction that reached them and a Kaplan-Meier median. Levels are in units of material,
+time in control steps.
+
+Pass the scenario to :func:`run_metrics`: the settling step is counted up to the first
+disturbance and the recovery after it, and the consensus value follows the scenario's flows
+and disturbances. Without it a disturbance is invisible, and a run that settled, was disturbed
+and recovered counts as settling late.
 """
 
 from __future__ import annotations
@@ -14,12 +21,14 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import pandas as pd
 
-from swarmsim.analysis.stats import Estimate, mean_ci
+from swarmsim.analysis.stats import Estimate, mean_ci, time_to_event
+from swarmsim.scenario.model import Scenario
 
 __all__ = [
     "FLUCTUATION_WINDOW",
     "METRICS",
     "SETTLE_TOL",
+    "TIME_METRICS",
     "as_levels",
     "consensus_value",
     "distance_to_consensus",
@@ -30,6 +39,7 @@ __all__ = [
     "negative_stock_steps",
     "recovery_steps",
     "run_metrics",
+    "scenario_consensus",
     "settling_step",
     "spread",
 ]
@@ -49,6 +59,9 @@ METRICS = {
     "settling_step": "steps",
     "negative_steps": "steps",
 }
+#: Metrics that are times to an event some replicates never reach (NaN = censored): the
+#: ``recovery_<step>`` columns too.
+TIME_METRICS = ("settling_step", "recovery_")
 
 
 def levels_from_frame(frame: pd.DataFrame) -> np.ndarray:
@@ -223,10 +236,22 @@ def mass_balance_error(
     return np.abs(tot - np.asarray(expected_total, dtype=float)[None, :]).max(axis=1)
 
 
+def scenario_consensus(scenario: Scenario, steps: int) -> np.ndarray:
+    """``(steps+1,)`` consensus value of ``scenario`` (its initial levels, flows, disturbances)."""
+    return consensus_value(
+        scenario.factory.x0, steps, scenario.flow_vector(), scenario.disturbance_table()
+    )
+
+
+def _is_time_metric(column: str) -> bool:
+    return any(column == m or (m.endswith("_") and column.startswith(m)) for m in TIME_METRICS)
+
+
 def run_metrics(
     data: pd.DataFrame | np.ndarray,
+    scenario: Scenario | None = None,
     *,
-    disturbance_steps: Iterable[int] = (),
+    disturbance_steps: Iterable[int] | None = None,
     consensus: float | np.ndarray | None = None,
     window: tuple[int, int] = FLUCTUATION_WINDOW,
     tol: float = SETTLE_TOL,
@@ -234,11 +259,29 @@ def run_metrics(
     """One row per replicate with the metrics of :data:`METRICS` and ``recovery_<step>`` per
     disturbance. ``spread_window`` is the mean spread over the fluctuation window (how far from
     consensus the levels sit), ``fluctuation`` how much each buffer moves in it; the window is
-    clipped to the run's length."""
+    clipped to the run's length.
+
+    ``scenario`` gives the disturbance steps (settling is counted up to the first, recovery
+    after each) and the consensus value; ``disturbance_steps`` / ``consensus`` override it.
+    One of ``scenario`` and ``disturbance_steps`` is required (``disturbance_steps=()`` for a
+    run known to have none): guessing "no disturbance" made a disturbed run's settling step
+    the end of its recovery. NaN in ``settling_step`` / ``recovery_*`` means "not by the end of
+    its window" (right-censored); ``frame.attrs["horizons"]`` holds each window's end, steps.
+    """
     lv = as_levels(data)
-    ds = sorted(int(d) for d in disturbance_steps if 0 < int(d) < lv.shape[1])
     t_end = lv.shape[1] - 1
+    if disturbance_steps is None:
+        if scenario is None:
+            raise TypeError(
+                "run_metrics needs the scenario (run_metrics(levels, scenario)) or "
+                "disturbance_steps=[...] (() for a run without disturbances)"
+            )
+        disturbance_steps = [d.step for d in scenario.disturbances]
+    if consensus is None and scenario is not None:
+        consensus = scenario_consensus(scenario, t_end)
+    ds = sorted({int(d) for d in disturbance_steps if 0 < int(d) < lv.shape[1]})
     win = (min(window[0], max(t_end - 1, 0)), min(window[1], t_end))
+    until = ds[0] if ds else lv.shape[1]
     frame = pd.DataFrame(
         {
             "replicate": np.arange(lv.shape[0]),
@@ -246,34 +289,60 @@ def run_metrics(
             "spread_window": spread(lv)[:, win[0] : win[1] + 1].mean(axis=1),
             "distance_final": distance_to_consensus(lv, consensus)[:, -1],
             "fluctuation": fluctuation(lv, win),
-            "settling_step": settling_step(lv, tol, until=ds[0] if ds else None),
+            "settling_step": settling_step(lv, tol, until=until),
             "negative_steps": negative_stock_steps(lv).astype(float),
         }
     )
+    horizons = {"settling_step": float(until)}
     rec = recovery_steps(lv, ds, tol)
     for k, d in enumerate(ds):
         frame[f"recovery_{d}"] = rec[:, k]
+        horizons[f"recovery_{d}"] = float((ds[k + 1] if k + 1 < len(ds) else lv.shape[1]) - d)
+    frame.attrs["horizons"] = horizons
+    frame.attrs["tolerance"] = float(tol)
     return frame
 
 
-def ensemble_table(per_replicate: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
-    """Ensemble mean and confidence interval of every metric column of ``per_replicate``.
+def ensemble_table(
+    per_replicate: pd.DataFrame,
+    confidence: float = 0.95,
+    horizons: dict[str, float] | None = None,
+) -> pd.DataFrame:
+    """Ensemble estimate of every metric column of ``per_replicate``.
 
-    Returns one row per metric: ``metric``, ``mean``, ``ci_low``, ``ci_high``, ``n``, ``missing``.
+    Returns one row per metric: ``metric``, ``mean``, ``ci_low``, ``ci_high``, ``n``,
+    ``missing``, and for the times to settle / recover also ``settled_fraction``, ``median``,
+    ``median_ci_low``, ``median_ci_high`` (Kaplan-Meier, right-censored at the window end of
+    ``horizons``, default ``per_replicate.attrs["horizons"]``). The mean of a time is given
+    only when every replicate settled (NaN otherwise: a mean over the replicates that settled
+    would hide the ones that did not).
     """
+    horizons = {**per_replicate.attrs.get("horizons", {}), **(horizons or {})}
     rows = []
     for col in per_replicate.columns:
         if col == "replicate":
             continue
-        est: Estimate = mean_ci(per_replicate[col].to_numpy(dtype=float), confidence)
-        rows.append(
-            {
-                "metric": col,
-                "mean": est.mean,
-                "ci_low": est.low,
-                "ci_high": est.high,
-                "n": est.n,
-                "missing": est.missing,
-            }
-        )
+        values = per_replicate[col].to_numpy(dtype=float)
+        est: Estimate = mean_ci(values, confidence)
+        row = {
+            "metric": col,
+            "mean": est.mean,
+            "ci_low": est.low,
+            "ci_high": est.high,
+            "n": est.n,
+            "missing": est.missing,
+        }
+        if _is_time_metric(col):
+            finite = values[np.isfinite(values)]
+            horizon = horizons.get(col, float(finite.max()) + 1 if finite.size else 0.0)
+            tte = time_to_event(values, horizon, confidence)
+            if tte.missing:
+                row.update(mean=np.nan, ci_low=np.nan, ci_high=np.nan)
+            row.update(
+                settled_fraction=tte.fraction,
+                median=tte.median,
+                median_ci_low=tte.low,
+                median_ci_high=tte.high,
+            )
+        rows.append(row)
     return pd.DataFrame(rows)

@@ -1,45 +1,46 @@
 """The paper's Section V reproduced with ensembles: Figs. 9-11, Table 1 with metrics, a report.
 
-:func:`run_paper` simulates the seven cases of Table 1 (``scenarios/paper``) with the aggregate
-model, computes the metrics of :mod:`analysis.metrics` per replicate and their ensemble means
-with 95% confidence intervals, renders the figures in the paper's layout (the 12 stock levels
-over 300 steps: one realization, and the ensemble mean with its 5-95% band) and judges the
-paper's claims (:mod:`analysis.claims`). :func:`write_paper` writes everything atomically.
+:func:`run_paper` simulates the seven cases of Table 1 (``scenarios/paper``, or scenarios given
+in their place) with the aggregate model, computes the metrics of :mod:`analysis.metrics` per
+replicate and their ensemble estimates (means with 95% confidence intervals; for the times to
+settle and to recover, which some replicates never reach, the fraction that did and the
+Kaplan-Meier median), renders the figures in the paper's layout (one realization and the
+ensemble mean with its 5-95% band, input and output buffers in separate panels) and judges the
+paper's claims (:mod:`analysis.claims`). :func:`write_paper` writes everything atomically; the
+text of report.md is built from the results by :mod:`analysis.paper_report`.
 """
 
 from __future__ import annotations
 
-import io
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 
 from swarmsim import io as sio
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis import metrics as mt
-from swarmsim.analysis.claims import (
-    CLAIMS,
-    COMPARABLE,
-    FAMILY_ALPHA,
-    SETTLE_TOLERANCES,
-    evaluate_claims,
-)
-from swarmsim.analysis.stats import Estimate, mean_ci
-from swarmsim.plotting import plot_ensemble, plot_realization
+from swarmsim.analysis.claims import SETTLE_TOLERANCES, evaluate_claims
+from swarmsim.analysis.stats import Estimate, TimeToEvent, mean_ci, time_to_event
+from swarmsim.plotting import BAND, design_words, plot_ensemble, plot_realization, png_bytes
 from swarmsim.scenario import load_scenario
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory import design
 
-__all__ = ["CASES", "FIGURES", "PaperResult", "run_paper", "write_paper"]
+__all__ = [
+    "CASES",
+    "FIGURES",
+    "CaseRun",
+    "PaperResult",
+    "paper_figure",
+    "run_paper",
+    "write_paper",
+]
 
 #: Case id -> (figure, panel). Fig. 9 has one panel.
 CASES = {
@@ -51,37 +52,50 @@ CASES = {
     "3-2": ("fig11", "b"),
     "3-3": ("fig11", "c"),
 }
-FIGURES = {
-    "fig9": "Fig. 9: Test 1, case 1 (without transportation delay)",
-    "fig10": "Fig. 10: small transportation delay, no delay uncertainty (d = 5, d_n = 5)",
-    "fig11": "Fig. 11: large delay and delay uncertainty (d in [8, 12], d_n = 12)",
-}
+#: Figure file stem -> its number in the paper.
+FIGURES = {"fig9": "Fig. 9", "fig10": "Fig. 10", "fig11": "Fig. 11"}
 #: Random states per drift check in the report's check summary.
 CHECK_RANDOM_STATES = 2000
-#: Metrics of table1.csv, in column order.
+#: Metrics of table1.csv reported as means with a t interval, in column order.
 TABLE_METRICS = (
     "fluctuation",
     "spread_window",
     "spread_final",
     "distance_final",
-    "settling_step",
-    "recovery_150",
     "negative_steps",
     "mass_balance_error",
 )
+#: Times to an event (right-censored), reported as fraction settled and Kaplan-Meier median:
+#: ``settling_step`` before the first disturbance, ``recovery`` after it.
+TIME_METRICS = ("settling_step", "recovery")
 
 
 @dataclass
 class CaseRun:
-    """One case: its scenario, design summary, per-replicate metrics and estimates."""
+    """One case: its scenario, design summary, per-replicate metrics and estimates.
+
+    ``estimates`` maps each metric of :data:`TABLE_METRICS` to an :class:`Estimate` and each
+    of :data:`TIME_METRICS` to a :class:`TimeToEvent`; ``by_tolerance[tol]`` holds
+    ``settling_step`` and ``recovery_end`` (the step at which the spread is back within ``tol``)
+    at the claims' tolerances. ``window`` is the fluctuation window used (inclusive steps),
+    ``disturbance`` the first disturbance step (None without one).
+    """
 
     case: str
     scenario: Scenario
     per_replicate: pd.DataFrame
-    estimates: dict[str, Estimate]
-    by_tolerance: dict[float, dict[str, Estimate]]
+    estimates: dict[str, Estimate | TimeToEvent]
+    by_tolerance: dict[float, dict[str, TimeToEvent]]
     design: dict
     wall_s: float
+    window: tuple[int, int] = (0, 0)
+    disturbance: int | None = None
+
+    @property
+    def words(self) -> str:
+        """The design in words (law, delta, delays as drawn, d_n)."""
+        t = self.scenario.transport
+        return design_words(self.design, delay_kind=t.kind, delay_range=(t.low, t.high))
 
 
 @dataclass
@@ -96,16 +110,18 @@ class PaperResult:
     checks: dict[str, dict] = field(default_factory=dict)
 
     def table1(self) -> pd.DataFrame:
-        """One row per case: the setting of Table 1 and each metric's mean with its 95% CI."""
+        """One row per case: the setting of Table 1, each metric's mean with its 95% CI, and for
+        the settling and recovery times the fraction settled and the Kaplan-Meier median."""
         rows = []
         for case, run in self.cases.items():
             sc, d = run.scenario, run.design
             t = sc.transport
-            delay = f"{t.low}-{t.high}" if t.kind != "fixed" else str(int(t.delays.max()))
+            delay = f"{t.low}-{t.high}" if t.kind != "fixed" else _one_or_list(t.delays.tolist())
             row = {
                 "case": case,
                 "figure": f"{CASES[case][0]}{CASES[case][1]}",
                 "law": d["law"],
+                "delay_kind": t.kind,
                 "delay_steps": delay,
                 "route_delays": " ".join(str(x) for x in t.delays.tolist()),
                 "nominal_delay": int(max(d["nominal_delay"])),
@@ -113,6 +129,7 @@ class PaperResult:
                 "normalizer": d["normalizer"],
                 "delta": round(float(d["delta"][0]), 6),
                 "replicates": self.replicates,
+                "disturbance_step": run.disturbance,
             }
             for m in TABLE_METRICS:
                 e = run.estimates[m]
@@ -121,67 +138,122 @@ class PaperResult:
                 row[f"{m}_ci_high"] = e.high
                 if e.missing:
                     row[f"{m}_missing"] = e.missing
+            for m in TIME_METRICS:
+                e = run.estimates[m]
+                row[f"{m}_settled_fraction"] = e.fraction
+                row[f"{m}_median"] = e.median
+                row[f"{m}_median_ci_low"] = e.low
+                row[f"{m}_median_ci_high"] = e.high
             rows.append(row)
         return pd.DataFrame(rows)
 
 
+def _one_or_list(values: list) -> str:
+    return str(values[0]) if len(set(values)) == 1 else " ".join(str(v) for v in values)
+
+
 def _case_metrics(
     sc: Scenario, levels: np.ndarray, in_transit: np.ndarray | None = None
-) -> tuple[pd.DataFrame, dict, dict]:
-    cons = mt.consensus_value(
-        sc.factory.x0, levels.shape[1] - 1, sc.flow_vector(), sc.disturbance_table()
-    )
-    ds = sorted({d.step for d in sc.disturbances})
-    per = mt.run_metrics(levels, disturbance_steps=ds, consensus=cons)
+) -> tuple[pd.DataFrame, dict, dict, tuple[int, int], int | None]:
+    t_end = levels.shape[1] - 1
+    cons = mt.scenario_consensus(sc, t_end)
+    per = mt.run_metrics(levels, sc, consensus=cons)
+    ds = sorted({d.step for d in sc.disturbances if 0 < d.step <= t_end})
+    first = ds[0] if ds else None
     # Mass balance: buffers + in transit against initial + flows + disturbances (2N c(t)).
     per["mass_balance_error"] = mt.mass_balance_error(levels, cons * levels.shape[2], in_transit)
-    est = {c: mean_ci(per[c].to_numpy(dtype=float)) for c in per.columns if c != "replicate"}
-    by_tol: dict[float, dict[str, Estimate]] = {}
+    # How far apart the levels sit just before the disturbance (or at the end): what decides
+    # whether a replicate counts as settled.
+    before = (first if first is not None else levels.shape[1]) - 1
+    per["spread_before"] = mt.spread(levels)[:, before]
+    horizons = per.attrs["horizons"]
+    est: dict[str, Estimate | TimeToEvent] = {
+        m: mean_ci(per[m].to_numpy(float)) for m in TABLE_METRICS
+    }
+    est["spread_before"] = mean_ci(per["spread_before"].to_numpy(float))
+    est["settling_step"] = time_to_event(
+        per["settling_step"].to_numpy(float), horizons["settling_step"]
+    )
+    if first is not None:
+        key = f"recovery_{first}"
+        est["recovery"] = time_to_event(per[key].to_numpy(float), horizons[key], word="recovered")
+    else:
+        est["recovery"] = time_to_event(np.full(levels.shape[0], np.nan), 0.0, word="recovered")
+    by_tol: dict[float, dict[str, TimeToEvent]] = {}
+    end = first if first is not None else levels.shape[1]
     for tol in SETTLE_TOLERANCES:
-        settle = mt.settling_step(levels, tol, until=ds[0] if ds else None)
-        rec = (
-            mt.recovery_steps(levels, ds[:1], tol)[:, 0] if ds else np.full(levels.shape[0], np.nan)
-        )
-        by_tol[tol] = {
-            "settling_step": mean_ci(settle),
-            "recovery_end": mean_ci(rec + (ds[0] if ds else 0)),
-        }
-    return per, est, by_tol
+        settle = mt.settling_step(levels, tol, until=end)
+        if ds:
+            nxt = ds[1] if len(ds) > 1 else levels.shape[1]
+            rec = mt.recovery_steps(levels, ds[:1], tol)[:, 0] + first
+            rec_end = time_to_event(rec, nxt, word="recovered")
+        else:
+            rec_end = time_to_event(
+                np.full(levels.shape[0], np.nan), float(levels.shape[1]), word="recovered"
+            )
+        by_tol[tol] = {"settling_step": time_to_event(settle, end), "recovery_end": rec_end}
+    win = (min(mt.FLUCTUATION_WINDOW[0], max(t_end - 1, 0)), min(mt.FLUCTUATION_WINDOW[1], t_end))
+    return per, est, by_tol, win, first
 
 
-def _figure(
-    name: str, cases: list[str], levels: dict[str, np.ndarray], runs: dict[str, CaseRun]
-) -> bytes:
+def paper_figure(name: str, runs: dict[str, CaseRun], levels: dict[str, np.ndarray]) -> Figure:
+    """The figure ``name`` (a key of :data:`FIGURES`) of the cases in ``runs`` that belong to
+    it: one column per case; rows: one realization (replicate 0) and the ensemble mean with its
+    5-95% band, each for the input and the output buffers. Titles give each case's design in
+    words, dotted lines mark the disturbances."""
+    cases = [c for c in runs if CASES[c][0] == name]
     k = len(cases)
     fig, axes = plt.subplots(
-        2, k, figsize=(5.2 * k + 1.8, 8.2), sharey=True, squeeze=False, layout="constrained"
+        4,
+        k,
+        figsize=(5.0 * k + 1.6, 12.5),
+        sharex=True,
+        sharey=True,
+        squeeze=False,
+        layout="constrained",
     )
+    band = f"{int(BAND[0] * 100)}-{int(BAND[1] * 100)}%"
     for j, case in enumerate(cases):
-        lv = levels[case]
+        lv, run = levels[case], runs[case]
         panel = CASES[case][1]
         tag = f"({panel}) " if panel else ""
-        d = runs[case].design
-        head = f"{tag}Case {case}: {d['law']}, delta {d['delta'][0]:.4g}"
-        plot_realization(
-            axes[0, j], lv[0], legend=False, title=f"{head}\none realization (replicate 0)"
-        )
-        plot_ensemble(
-            axes[1, j],
-            lv,
-            legend=False,
-            title=f"{head}\nensemble mean and 5-95% band, R = {lv.shape[0]}",
-        )
+        head = f"{tag}case {case}: {run.words}"
+        dist = run.scenario.disturbances
+        for b, kind in enumerate(("input", "output")):
+            # The design heads its column; the rows say what they show.
+            real = f"one realization (replicate 0), {kind} buffers"
+            plot_realization(
+                axes[b, j],
+                lv[0],
+                legend=False,
+                title=f"{head}\n{real}" if b == 0 else real,
+                disturbances=dist,
+                buffers=kind,
+                annotate=b == 0,
+            )
+            plot_ensemble(
+                axes[2 + b, j],
+                lv,
+                legend=False,
+                title=f"ensemble mean and {band} band (R = {lv.shape[0]}), {kind} buffers",
+                disturbances=dist,
+                buffers=kind,
+                annotate=False,
+            )
         for ax in axes[:, j]:
             ax.set_xlim(0, lv.shape[1] - 1)
+    for ax in axes.ravel():
+        ax.label_outer()
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(
-        handles, labels, loc="outside right center", fontsize=8, title="buffer", title_fontsize=8
+        handles, labels, loc="outside right center", fontsize=8, title="PP", title_fontsize=8
     )
-    fig.suptitle(FIGURES[name])
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    r = levels[cases[0]].shape[0]
+    fig.suptitle(
+        f"{FIGURES[name]}: {'case' if k == 1 else 'cases'} {', '.join(cases)}, stock levels "
+        f"(R = {r} replicates per case)"
+    )
+    return fig
 
 
 def run_paper(
@@ -193,13 +265,22 @@ def run_paper(
     figures: bool = True,
     checks: bool = True,
     check_options: dict | None = None,
+    scenarios: dict[str, Scenario] | None = None,
 ) -> PaperResult:
     """Simulate the seven cases with ``replicates`` replicates each (seed: each file's own).
 
-    With ``checks``, each case's design also goes through the proposition checks
-    (:func:`analysis.checks.run_checks`, ``CHECK_RANDOM_STATES`` random states, no Monte Carlo),
-    so that the report can say which cases the propositions certify; ``check_options`` overrides
-    keyword arguments of ``run_checks`` (e.g. fewer random states in quick tests)."""
+    ``scenarios`` replaces the built-in scenario of some cases (keys of :data:`CASES`), e.g. to
+    see how the report changes with another delay or gain. With ``checks``, each case's design
+    also goes through the proposition checks (:func:`analysis.checks.run_checks`,
+    ``CHECK_RANDOM_STATES`` random states, no Monte Carlo), so that the report can say which
+    cases the propositions certify; ``check_options`` overrides keyword arguments of
+    ``run_checks`` (e.g. fewer random states in quick tests)."""
+    unknown = set(scenarios or {}) - set(CASES)
+    if unknown:
+        raise ValueError(
+            f"scenarios: case {sorted(unknown)[0]!r} is not a case of Table 1 "
+            f"(allowed: {', '.join(CASES)})"
+        )
     runs: dict[str, CaseRun] = {}
     pngs: dict[str, bytes] = {}
     for fig_name in FIGURES:
@@ -208,19 +289,21 @@ def run_paper(
         for case in cases:
             if progress:
                 progress(case)
-            sc = load_scenario(f"paper/case-{case}")
+            sc = (scenarios or {}).get(case) or load_scenario(f"paper/case-{case}")
             t0 = time.perf_counter()
             res = simulate_aggregate(sc, replicates, seed=seed, steps=steps, detail=())
             lv = np.ascontiguousarray(res.levels)
             transit = np.asarray(res.in_transit)
             if transit.shape != lv.shape[:2]:  # stored (T+1, R): one column per replicate
                 transit = transit.T
-            per, est, by_tol = _case_metrics(sc, lv, transit)
+            per, est, by_tol, win, first = _case_metrics(sc, lv, transit)
             d = design(sc.factory, sc.control, sc.transport.delays).to_dict()
-            runs[case] = CaseRun(case, sc, per, est, by_tol, d, time.perf_counter() - t0)
+            runs[case] = CaseRun(
+                case, sc, per, est, by_tol, d, time.perf_counter() - t0, win, first
+            )
             levels[case] = lv
         if figures:
-            pngs[fig_name] = _figure(fig_name, cases, levels, runs)
+            pngs[fig_name] = png_bytes(paper_figure(fig_name, {c: runs[c] for c in cases}, levels))
         del levels  # the full ensembles are not kept: 7 cases x R x 301 x 12 floats
     verdicts: dict[str, dict] = {}
     if checks:
@@ -235,10 +318,12 @@ def run_paper(
                 "verdict": rep.verdict,
                 "exit_status": rep.exit_status,
                 "certified_by": rep.certified_by,
-                "violated": [f"{r.name} ({r.proposition})" for r in rep.violated],
-                "not_applicable": [r.proposition for r in rep.propositions if not r.applicable],
+                "violated": [(f"{r.name} ({r.proposition})", r.reason) for r in rep.violated],
+                "not_applicable": [
+                    (r.proposition, r.reason) for r in rep.propositions if not r.applicable
+                ],
                 "holds": [r.name for r in rep.propositions if r.holds],
-                "extra_violated": [r.name for r in rep.extras if r.violated],
+                "extra_violated": [(r.name, r.reason) for r in rep.extras if r.violated],
             }
     claims = evaluate_claims(
         {c: r.estimates for c, r in runs.items()},
@@ -247,134 +332,15 @@ def run_paper(
     return PaperResult(replicates, seed, runs, pngs, claims, verdicts)
 
 
-def _report(res: PaperResult) -> str:
-    table = res.table1()
-    claims = res.claims
-    assert claims is not None
-    lines = [
-        "# The paper's simulations, reproduced with ensembles",
-        "",
-        f"Seven cases of Table 1 (scenarios/paper/), aggregate model, {res.replicates} replicates each, "
-        f"seed {'of each scenario file' if res.seed is None else res.seed}. Every number is an ensemble mean with its "
-        "95% confidence interval (t interval over replicates); the claims below are judged with wider "
-        "intervals (multiple testing, see there).",
-        "",
-        "Metrics (analysis.metrics): *fluctuation* = temporal standard deviation of each buffer over steps 250-300, "
-        "averaged over the 12 buffers; *spread_window* = population standard deviation of the 12 levels, averaged over "
-        "steps 250-300 (how far from consensus the levels sit); *settling step* = first step from which the spread stays "
-        f"<= {mt.SETTLE_TOL} units until the disturbance at step 150; *recovery* = steps after 150 until it stays <= "
-        f"{mt.SETTLE_TOL} units again; *negative steps* = steps with some buffer below 0; *mass balance error* = "
-        "largest |buffers + in transit - (initial + flows + disturbances)|. Units: units of material, steps.",
-        "",
-        "## Table 1 with ensemble metrics",
-        "",
-        "| case | law | delay | d_n | delta | fluctuation | spread_window | settling step | recovery after 150 "
-        "| negative steps | mass balance error |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for _, r in table.iterrows():
-        run = res.cases[r.case]
-        e = run.estimates
-        lines.append(
-            f"| {r.case} | {r.law} | {r.delay_steps} | {r.nominal_delay} | {r.delta:.4g} | {e['fluctuation']} | "
-            f"{e['spread_window']} | {e['settling_step']} | {e['recovery_150']} | {e['negative_steps']} | "
-            f"{e['mass_balance_error'].mean:.2g} |"
-        )
-    lines += [
-        "",
-        "*missing*: replicates whose spread never stayed within the tolerance (no settling step); the mean is over "
-        "the others. Procedure 2's levels freeze about 1.4-1.5 units apart, right at the tolerance, so many of its "
-        "replicates never count as settled.",
-    ]
-    if res.checks:
-        lines += ["", "## What the propositions certify (`swarmsim check`, no Monte Carlo)", ""]
-        lines += [
-            "Proposition checks set the exit status of `swarmsim check` (0: no applicable proposition "
-            "violated, 1: one is); a proposition whose hypotheses the design does not meet is *not "
-            "applicable*, never passed. *Extra* robustness checks are not propositions of the paper "
-            "(they change the exit status only with `--strict`).",
-            "",
-        ]
-        for case, v in res.checks.items():
-            viol = ", ".join(v["violated"]) or "none"
-            na = ", ".join(dict.fromkeys(v["not_applicable"])) or "none"
-            cert = (
-                f"stability certified by {', '.join(v['certified_by'])}"
-                if v["certified_by"]
-                else "not certified"
-            )
-            extra = ", ".join(v["extra_violated"]) or "none"
-            lines.append(
-                f"- case {case}: propositions **{v['verdict']}** (exit {v['exit_status']}), {cert}; "
-                f"violated: {viol}; not applicable: {na}; extra checks violated: {extra}"
-            )
-        lines += [
-            "",
-            "Cases 2-1 and 3-1 (consensus law, delta = 0) do not meet (47). Cases 2-2 and 3-2 have a delay but no "
-            "compensator, so Props. 6/7 do not apply: nothing certifies them, although their design checks hold. In "
-            "case 3-3 (d_n = 12, true delays 8-11) Prop. 9 does not apply, so nothing certifies it either; the extra "
-            "check finds that Prop. 9's storage function, evaluated on the true plant, increases at visited states: "
-            "the paper's choice d_n = max d is not certified by that function (which does not make the loop "
-            "unstable: the ensembles below show how it behaves).",
-        ]
-    level = float(claims.confidence.iloc[0])
-    lines += [
-        "",
-        "## The paper's claims",
-        "",
-        f"Each claim is judged per metric ({int(claims.judgments.iloc[0])} judgments in all) with "
-        f"t intervals at {100 * level:.2f}% confidence, not 95%: Bonferroni over the judgments, so "
-        f"the chance that any verdict below is *supported* or *contradicted* by sampling error alone "
-        f"is at most {100 * FAMILY_ALPHA:g}%. The intervals shown here are these wider ones. "
-        "*Supported*: the intervals are separated in the claimed direction (for *much better* / "
-        "*large amplitude*, beyond a factor 2; for *comparable*, the ratio's interval lies in "
-        f"[{COMPARABLE[0]:.3g}, {COMPARABLE[1]:.3g}]; for *about*, the interval lies in the stated "
-        "range); *contradicted*: separated the other way; *weaker than claimed*: the factor is ruled "
-        "out, the direction is not; *unresolved*: the ensembles cannot tell. "
-        "Claims without a factor (*better*, *slightly better*, *worse*) are supported by any "
-        "difference the ensembles resolve, however small.",
-        "",
-    ]
-    for c in CLAIMS:
-        grp = claims[claims.claim == c.key]
-        overall = grp.overall.iloc[0]
-        lines.append(f"- **{c.text}** — {overall}.")
-        for _, g in grp.iterrows():
-            lines.append(f"  - by {g.judged_by}: {g.verdict}: {g.numbers}")
-    dep = claims.drop_duplicates("claim")
-    dep = dep[dep.overall == "depends on the metric"]
-    lines += ["", "## Where a claim depends on the metric", ""]
-    if dep.empty:
-        lines.append("No claim changes verdict with the metric.")
-    else:
-        lines.append(
-            "The claims below hold with one metric and not with the other. Procedure 2's dead zone (delta = 2.10 for "
-            "d_n = 5, 2.18 for d_n = 12) is about twice Procedure 1's (1.11), so its levels freeze further apart: they "
-            "*move* least (fluctuation) while they *sit* furthest from consensus (spread). The paper's wording "
-            '("fluctuation", "consensus performance") does not say which is meant; the time claims of case 1 depend '
-            "on the spread tolerance chosen."
-        )
-        lines.append("")
-        for _, g in dep.iterrows():
-            lines.append(f"- {g.text}")
-    lines += [
-        "",
-        "## Figures",
-        "",
-        "fig9.png (case 1), fig10.png (a-c: cases 2-1, 2-2, 2-3), fig11.png (a-c: cases 3-1, 3-2, 3-3): top row one "
-        "realization (replicate 0), bottom row the ensemble mean with the 5-95% band; input buffers solid, output "
-        "buffers dashed, one colour per PP. table1.csv holds every metric with its interval.",
-        "",
-    ]
-    return "\n".join(lines)
-
-
 def write_paper(res: PaperResult, out: str | Path) -> list[Path]:
     """Write fig9.png, fig10.png, fig11.png, table1.csv, claims.csv and report.md into ``out``."""
+    # paper_report reads PaperResult: imported here, not at the top, to keep the import one-way.
+    from swarmsim.analysis.paper_report import report_markdown
+
     out = Path(out)
     written = [sio.write_bytes(png, out / f"{name}.png") for name, png in res.figures.items()]
     written.append(sio.write_text(res.table1().to_csv(index=False), out / "table1.csv"))
     assert res.claims is not None
     written.append(sio.write_text(res.claims.to_csv(index=False), out / "claims.csv"))
-    written.append(sio.write_text(_report(res), out / "report.md"))
+    written.append(sio.write_text(report_markdown(res), out / "report.md"))
     return written

@@ -2,18 +2,30 @@
 
 Every estimate the analysis layer reports over replicates is a :class:`Estimate` (mean,
 95% confidence interval from Student's t, the number of replicates used and the number
-that had no value, e.g. a run that never settled), never a bare number.
+that had no value), never a bare number. Times until an event that some replicates never
+reach within the run (settling, recovery) are right-censored: :class:`TimeToEvent` reports the
+fraction that reached it and the Kaplan-Meier median with its confidence interval, never a mean
+over the replicates that happened to settle.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 
 import numpy as np
 from scipy import stats
 
-__all__ = ["CONFIDENCE", "Estimate", "ci_separated", "mean_ci", "standardized_mean_difference"]
+__all__ = [
+    "CONFIDENCE",
+    "Estimate",
+    "TimeToEvent",
+    "ci_separated",
+    "mean_ci",
+    "standardized_mean_difference",
+    "time_to_event",
+]
 
 #: Confidence level of every interval the analysis layer reports.
 CONFIDENCE = 0.95
@@ -83,6 +95,126 @@ def mean_ci(values: np.ndarray, confidence: float = CONFIDENCE) -> Estimate:
         return Estimate(mean, mean, mean, n, missing, confidence)
     low, high = stats.t.interval(confidence, n - 1, loc=mean, scale=sem)
     return Estimate(mean, float(low), float(high), n, missing, confidence)
+
+
+@dataclass(frozen=True, eq=False)
+class TimeToEvent:
+    """Steps until an event (e.g. settling) over replicates, right-censored at ``horizon``.
+
+    ``times`` holds one value per replicate: the step of the event, NaN where it did not happen
+    before ``horizon`` (steps). ``median`` is the Kaplan-Meier median (the first time at which
+    at most half the replicates are still without the event; NaN when more than half never
+    reach it), ``low``/``high`` its confidence interval at level ``confidence`` (the times at
+    which the pointwise log-log interval of the survival function crosses 1/2; ``high`` is inf
+    when the upper end lies beyond the horizon). With every replicate censored at the same
+    horizon the Kaplan-Meier curve is the empirical one, so the median needs no assumption on
+    the censored replicates other than "later than the horizon".
+    """
+
+    times: np.ndarray
+    horizon: float
+    median: float
+    low: float
+    high: float
+    confidence: float = CONFIDENCE
+    #: The event in words, for the text ("settled", "recovered").
+    word: str = "settled"
+
+    @property
+    def n(self) -> int:
+        return int(self.times.size)
+
+    @property
+    def events(self) -> int:
+        """Replicates in which the event happened before the horizon."""
+        return int(np.isfinite(self.times).sum())
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of replicates with the event (NaN for no replicates)."""
+        return self.events / self.n if self.n else float("nan")
+
+    @property
+    def missing(self) -> int:
+        """Censored replicates (no event before the horizon)."""
+        return self.n - self.events
+
+    @property
+    def mean(self) -> float:
+        """The mean time when every replicate has the event; NaN otherwise (undefined)."""
+        return float(self.times.mean()) if self.n and self.missing == 0 else float("nan")
+
+    def at_level(self, confidence: float) -> TimeToEvent:
+        """The same estimate with its interval at another ``confidence``."""
+        return time_to_event(self.times, self.horizon, confidence, word=self.word)
+
+    def to_dict(self) -> dict:
+        return {
+            "median": self.median,
+            "low": self.low,
+            "high": self.high,
+            "n": self.n,
+            "events": self.events,
+            "fraction": self.fraction,
+            "horizon": self.horizon,
+            "confidence": self.confidence,
+        }
+
+    def __str__(self) -> str:
+        h = f"{self.horizon:g}"
+        if self.n == 0:
+            return "n/a (no replicates)"
+        if self.events == 0:
+            return f"not {self.word} by step {h} (0 of {self.n} {self.word})"
+        share = f"{self.events} of {self.n} {self.word}"
+        if not np.isfinite(self.median):
+            return f"not {self.word}: median > {h} ({share})"
+        hi = f"{self.high:.4g}" if np.isfinite(self.high) else f"> {h}"
+        lo = f"{self.low:.4g}" if np.isfinite(self.low) else "?"
+        return f"median {self.median:.4g} [{lo}, {hi}] ({share})"
+
+
+def time_to_event(
+    times: np.ndarray, horizon: float, confidence: float = CONFIDENCE, *, word: str = "settled"
+) -> TimeToEvent:
+    """Kaplan-Meier median of ``times`` (NaN = no event before ``horizon``), with its interval;
+    ``word`` names the event in the text.
+
+    Uses :func:`scipy.stats.ecdf` on right-censored data (censored at ``horizon``)."""
+    if not (0.0 < confidence < 1.0):
+        raise ValueError(f"confidence = {confidence}: must lie in (0, 1)")
+    t = np.asarray(times, dtype=float).ravel()
+    done = t[np.isfinite(t)]
+    if done.size and done.max() > horizon:
+        raise ValueError(f"event time {done.max():g} beyond the horizon {horizon:g}")
+    nan = float("nan")
+    if done.size == 0:
+        # No event: the median is beyond the horizon (with certainty, not only confidence).
+        return TimeToEvent(t, float(horizon), nan, float(horizon), float("inf"), confidence, word)
+    cens = np.full(t.size - done.size, float(horizon))
+    sf = stats.ecdf(stats.CensoredData(uncensored=done, right=cens)).sf
+    q, p = sf.quantiles, sf.probabilities
+    with warnings.catch_warnings():
+        # The log-log interval is undefined where S = 1 (before the first event): NaN there,
+        # which the crossings below skip.
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ci = sf.confidence_interval(confidence, method="log-log")
+    lo_p, hi_p = ci.low.probabilities, ci.high.probabilities
+
+    def first(mask: np.ndarray) -> float:
+        # The survival function is a step function: the first step at which it is <= 1/2.
+        return float(q[np.argmax(mask)]) if mask.any() else nan
+
+    median = first(p <= 0.5)
+    low = first(lo_p <= 0.5)
+    high = first(hi_p <= 0.5)
+    if not np.isfinite(median) or median > done.max():
+        median = nan  # only the censoring time reached 1/2: the median is beyond the horizon
+    if not np.isfinite(high) or high > done.max():
+        high = float("inf")
+    if not np.isfinite(low) or low > done.max():
+        low = float(horizon)
+    return TimeToEvent(t, float(horizon), median, low, high, confidence, word)
 
 
 def ci_separated(a: Estimate, b: Estimate) -> int:

@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
 
+from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis import metrics as m
-from swarmsim.analysis.stats import ci_separated, mean_ci, standardized_mean_difference
+from swarmsim.analysis.stats import (
+    ci_separated,
+    mean_ci,
+    standardized_mean_difference,
+    time_to_event,
+)
+from swarmsim.scenario import load_scenario
+from swarmsim.scenario.model import Disturbance
 
 
 def tidy(levels: np.ndarray) -> pd.DataFrame:
@@ -135,3 +145,98 @@ def test_estimate_text_with_one_value_has_no_nan_interval():
     e = mean_ci(np.array([144.0, np.nan, np.nan]))
     assert str(e) == "144 (one value, no interval; 2 missing)"
     assert str(mean_ci(np.array([np.nan]))) == "n/a (1 of 1 missing)"
+
+
+def spread_series_levels() -> np.ndarray:
+    """One replicate whose spread is 5 for steps 0..9, 0 for 10..19, 5 for 20..24, 0 after."""
+    s = np.zeros(40)
+    s[:10] = 5.0
+    s[20:25] = 5.0
+    return np.stack([s, -s], axis=1)[None]
+
+
+def two_buffer_scenario(disturbance_step: int | None):
+    """Case 1 with one disturbance at ``disturbance_step`` (None: none). run_metrics reads only
+    the disturbance steps from it here (the consensus value is given)."""
+    sc = load_scenario("paper/case-1")
+    dist = () if disturbance_step is None else (Disturbance(disturbance_step, 0, "input", -1.0),)
+    return dataclasses.replace(sc, disturbances=dist)
+
+
+def test_run_metrics_takes_the_disturbance_step_from_the_scenario():
+    lv = spread_series_levels()
+    per = m.run_metrics(lv, two_buffer_scenario(20), consensus=0.0)
+    # Settled at step 10, disturbed at 20, recovered 5 steps later: not "settled at 25".
+    assert per.settling_step[0] == 10 and per.recovery_20[0] == 5
+    assert per.attrs["horizons"] == {"settling_step": 20.0, "recovery_20": 20.0}
+    # Another disturbance step in the scenario moves the windows: settling is counted up to step
+    # 15 (settled at 10), recovery after 15 (the spread stays <= tol from step 25 on: 10 steps).
+    per15 = m.run_metrics(lv, two_buffer_scenario(15), consensus=0.0)
+    assert per15.settling_step[0] == 10 and per15.recovery_15[0] == 25 - 15
+    # A scenario without disturbances: settling over the whole run, no recovery column.
+    per0 = m.run_metrics(lv, two_buffer_scenario(None), consensus=0.0)
+    assert per0.settling_step[0] == 25 and not any(c.startswith("recovery") for c in per0)
+
+
+def test_run_metrics_refuses_to_guess_the_disturbances():
+    with pytest.raises(TypeError, match="scenario"):
+        m.run_metrics(spread_series_levels())
+    # Saying there are none is allowed.
+    assert m.run_metrics(spread_series_levels(), disturbance_steps=()).settling_step[0] == 25
+
+
+def test_run_metrics_on_a_simulated_run_counts_settling_before_the_disturbance():
+    sc = load_scenario("paper/case-1")
+    res = simulate_aggregate(sc, 8, seed=3, detail=())
+    per = m.run_metrics(res.trajectories(), sc)
+    by_hand = m.settling_step(res.levels, m.SETTLE_TOL, until=150)
+    np.testing.assert_array_equal(per.settling_step.to_numpy(), by_hand)
+    assert (per.settling_step < 150).all()
+    # The consensus value follows the disturbance at 150 (-15 units shared by 12 buffers); the
+    # flows (+0.05 into I^1, -0.05 out of O^6 per step) cancel.
+    c = m.scenario_consensus(sc, sc.steps)
+    assert c[150] - c[149] == pytest.approx(-15.0 / 12) and c[149] == pytest.approx(c[0])
+
+
+def test_time_to_event_kaplan_meier_median_by_hand():
+    # 8 replicates: events at 3, 4, 5, 5, 6; three never settle by step 10. S(t) = 7/8, 6/8, 4/8
+    # after 3, 4, 5: the median is the first time S <= 1/2, i.e. 5.
+    e = time_to_event(np.array([3, 4, 5, 5, 6, np.nan, np.nan, np.nan]), 10)
+    assert (e.median, e.events, e.n, e.fraction) == (5.0, 5, 8, 5 / 8)
+    assert np.isnan(e.mean)  # undefined with censored replicates: not the mean of 3..6
+    assert e.low <= 5 <= e.high
+    assert "5 of 8 settled" in str(e)
+    # More than half never settle: no median, said in words.
+    e = time_to_event(np.array([3.0, np.nan, np.nan]), 10)
+    assert np.isnan(e.median) and str(e) == "not settled: median > 10 (1 of 3 settled)"
+    assert str(time_to_event(np.array([np.nan, np.nan]), 150)) == "not settled by step 150 (0 of 2 settled)"
+    # Nothing censored: the median and the mean are the plain ones.
+    e = time_to_event(np.array([1.0, 2.0, 3.0, 4.0, 9.0]), 10)
+    assert e.median == 3.0 and e.mean == pytest.approx(3.8)
+    with pytest.raises(ValueError, match="horizon"):
+        time_to_event(np.array([12.0]), 10)
+
+
+def test_time_to_event_interval_coverage_at_a_fixed_seed():
+    # Exponential times (median 10 ln 2) censored at 20 (13.5% censored): 400 intervals at 95%,
+    # binomial sd 1.1%; allow 3.5 sd either side.
+    rng = np.random.default_rng(5)
+    hits = 0
+    for _ in range(400):
+        t = rng.exponential(10.0, 100)
+        t[t > 20] = np.nan
+        e = time_to_event(t, 20)
+        hits += e.low <= 10 * np.log(2) <= e.high
+    assert abs(hits / 400 - 0.95) < 0.039
+
+
+def test_ensemble_table_reports_censored_times_without_a_mean():
+    lv = np.concatenate([spread_series_levels(), spread_series_levels()[:, ::-1]])
+    per = m.run_metrics(lv, disturbance_steps=())
+    # Replicate 0 settles at 25; replicate 1 (reversed) ends with spread 5: never settles.
+    assert per.settling_step[0] == 25 and np.isnan(per.settling_step[1])
+    row = m.ensemble_table(per).set_index("metric").loc["settling_step"]
+    assert np.isnan(row["mean"]) and row.missing == 1 and row.settled_fraction == 0.5
+    assert row["median"] == 25.0
+    full = m.ensemble_table(m.run_metrics(lv[:1], disturbance_steps=()))
+    assert full.set_index("metric").loc["settling_step", "mean"] == 25.0

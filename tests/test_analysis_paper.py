@@ -87,23 +87,25 @@ def test_write_paper_outputs(tmp_path):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = pd.read_csv(tmp_path / "table1.csv", dtype={"case": str})
     assert list(table.case) == list(CASES)
-    for m in (
-        "fluctuation",
-        "settling_step",
-        "recovery_150",
-        "negative_steps",
-        "mass_balance_error",
-    ):
+    for m in ("fluctuation", "negative_steps", "mass_balance_error"):
         assert {f"{m}_mean", f"{m}_ci_low", f"{m}_ci_high"} <= set(table.columns)
+    # Times to settle / recover: the fraction that did and the Kaplan-Meier median, no mean.
+    for m in ("settling_step", "recovery"):
+        assert {f"{m}_settled_fraction", f"{m}_median", f"{m}_median_ci_low"} <= set(table.columns)
+        assert f"{m}_mean" not in table.columns
+        assert table[f"{m}_settled_fraction"].between(0, 1).all()
     report = (tmp_path / "report.md").read_text()
     for text in res.claims.text.unique():
         assert text in report
     assert "depends on the metric" in report
     # The check summary separates the propositions from the extra check, per case.
-    assert "- case 1: propositions **holds** (exit 0), stability certified by Prop. 6" in report
-    assert "- case 2-1: propositions **violated** (exit 1), not certified" in report
-    line33 = next(x for x in report.splitlines() if x.startswith("- case 3-3:"))
+    lines = {x.split(" (")[0]: x for x in report.splitlines() if x.startswith("- case ")}
+    assert "propositions **holds** (exit 0), stability certified by Prop. 6" in lines["- case 1"]
+    assert "propositions **violated** (exit 1), not certified" in lines["- case 2-1"]
+    line33 = lines["- case 3-3"]
     assert "(exit 0), not certified" in line33 and "extra checks violated: plant9." in line33
+    # Why 3-3 is not certified, in the checks' own words (the drawn delays differ from d_n).
+    assert "designed for delay 12, plant" in report
     # The multiple-testing level of the claims is stated.
     k = int(res.claims.judgments.iloc[0])
     assert f"({k} judgments in all)" in report and "at most 5%" in report

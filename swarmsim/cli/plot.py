@@ -44,8 +44,30 @@ def levels_from_frame(frame: pd.DataFrame) -> np.ndarray:
     return arr
 
 
+def _title_and_disturbances(directory: Path) -> tuple[str, tuple]:
+    """The figure's title (scenario, model, the design in words) from ``summary.json`` and the
+    disturbances to mark from ``scenario.toml``; what a directory lacks is left out."""
+    from swarmsim.plotting import design_words
+    from swarmsim.scenario import load_scenario
+
+    title, disturbances = "", ()
+    summary = directory / "summary.json"
+    if summary.is_file():
+        s = json.loads(summary.read_text())
+        words = design_words(
+            s.get("design", {}),
+            delay_kind=s.get("delay_kind", "fixed"),
+            delay_range=s.get("delay_range"),
+        )
+        title = f"{s.get('scenario', '')}: {s.get('model', '')} model, {words}"
+    scenario = directory / "scenario.toml"
+    if scenario.is_file():
+        disturbances = load_scenario(scenario).disturbances
+    return title, disturbances
+
+
 def run(args: argparse.Namespace) -> int:
-    from swarmsim.plotting import figure_levels
+    from swarmsim.plotting import DPI, figure_levels
 
     path = args.dir / "trajectories.parquet"
     if not path.is_file():
@@ -64,14 +86,10 @@ def run(args: argparse.Namespace) -> int:
         raise SwarmsimError(
             f"--replicate = {args.replicate}: {path} has replicates 0..{levels.shape[0] - 1}"
         )
-    title = ""
-    summary = args.dir / "summary.json"
-    if summary.is_file():
-        s = json.loads(summary.read_text())
-        title = f"{s.get('scenario', '')}: {s.get('model', '')} model, {s.get('design', {}).get('law', '')}"
-    fig = figure_levels(levels, replicate=args.replicate, title=title)
+    title, disturbances = _title_and_disturbances(args.dir)
+    fig = figure_levels(levels, replicate=args.replicate, title=title, disturbances=disturbances)
     out = args.out or args.dir / "levels.png"
     with atomic_path(out, ".png.tmp") as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+        fig.savefig(tmp, dpi=DPI, format="png")
     print(out)
     return 0
