@@ -120,10 +120,16 @@ def _disturbance_marks(disturbances: Sequence[Any]) -> list[tuple[int, str]]:
     ]
 
 
-def mark_disturbances(ax: Axes, disturbances: Sequence[Any], *, text: bool = True) -> None:
+def mark_disturbances(
+    ax: Axes, disturbances: Sequence[Any], *, text: bool = True, last_step: int | None = None
+) -> None:
     """A dotted vertical line at each disturbance step (``gid`` :data:`DISTURBANCE_GID`),
-    labelled with the step and, for disturbance objects, what changed."""
-    for k, (step, words) in enumerate(_disturbance_marks(disturbances)):
+    labelled with the step and, for disturbance objects, what changed. Steps after
+    ``last_step`` (a run shorter than the scenario) are not marked."""
+    marks = [
+        (s, w) for s, w in _disturbance_marks(disturbances) if last_step is None or s <= last_step
+    ]
+    for k, (step, words) in enumerate(marks):
         ax.axvline(
             step,
             color="0.15",
@@ -180,7 +186,7 @@ def plot_realization(
     for i, k in _rows(n, buffers):
         ls = "--" if buffers == "both" and k % 2 else "-"
         ax.plot(t, levels[:, k], color=cols[i], lw=1.2, ls=ls, label=_label(i, k, buffers))
-    mark_disturbances(ax, disturbances, text=annotate)
+    mark_disturbances(ax, disturbances, text=annotate, last_step=int(t[-1]))
     _dress(ax, title or "one realization", legend, n)
 
 
@@ -206,7 +212,7 @@ def plot_ensemble(
         ls = "--" if buffers == "both" and k % 2 else "-"
         ax.fill_between(t, lo[:, k], hi[:, k], color=cols[i], alpha=0.15, lw=0)
         ax.plot(t, mean[:, k], color=cols[i], lw=1.2, ls=ls, label=_label(i, k, buffers))
-    mark_disturbances(ax, disturbances, text=annotate)
+    mark_disturbances(ax, disturbances, text=annotate, last_step=int(t[-1]))
     _dress(
         ax,
         title or f"ensemble mean and {int(BAND[0] * 100)}-{int(BAND[1] * 100)}% band, R = {r}",

@@ -167,6 +167,9 @@ def test_swarmsim_plot_marks_the_disturbance_and_names_the_design(tmp_path):
     for ax in fig.axes:
         marks = [ln for ln in ax.lines if ln.get_gid() == DISTURBANCE_GID]
         assert [float(ln.get_xdata()[0]) for ln in marks] == [90.0]
+    # A run shorter than the scenario: the disturbance beyond its end is not marked.
+    fig = figure_levels(np.zeros((2, 61, 12)), disturbances=disturbances)
+    assert not [ln for ax in fig.axes for ln in ax.lines if ln.get_gid() == DISTURBANCE_GID]
     assert main(["plot", str(out), "--out", str(tmp_path / "levels.png")]) == 0
     img = Image.open(tmp_path / "levels.png")
     assert img.info["dpi"] == pytest.approx((DPI, DPI), abs=0.5)
