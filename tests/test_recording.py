@@ -787,3 +787,18 @@ def test_bad_segments_name_the_column(tmp_path, cyc4, column, value):
         record_run(tmp_path / "bad.rrd", **args, segments_frame=bad)
     assert (err.value.source, err.value.key) == ("segments", column)
     assert not (tmp_path / "bad.rrd").exists()
+
+
+def test_recording_error_pickles_with_its_fields():
+    """A RecordingError raised in another process (e.g. a worker) arrives whole."""
+    import pickle
+
+    err = RecordingError("trips.parquet", "kind", "teleport", "one of loaded, empty")
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is RecordingError and str(back) == str(err)
+    assert (back.source, back.key, back.value, back.allowed) == (
+        "trips.parquet",
+        "kind",
+        "teleport",
+        "one of loaded, empty",
+    )

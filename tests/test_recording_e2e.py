@@ -267,37 +267,27 @@ def test_swarmsim_rerun_of_positions_sampled_once_a_step(tmp_path):
     assert (np.linalg.norm(held.xy - truth.xy, axis=2) > 0.1).mean() > 4 * COARSE_OFF_SHARE
 
 
-def test_run_with_rerun_records_the_same_in_a_forked_recorder(tmp_path, capsys):
-    """`swarmsim run --rerun` in a fresh process forks the recorder (rerun is imported while
-    the run simulates); in this test process, which has rerun imported, it records in
-    process. Both recordings hold the same content, entity by entity."""
+def test_rerun_is_imported_only_when_a_recording_is_asked_for(tmp_path):
+    """`import swarmsim`, the command line and `swarmsim run` without --rerun never import
+    rerun (about half a second); `swarmsim run --rerun` does, in its own process."""
     import subprocess
     import sys
 
-    args = ["run", "paper/case-2-3", "--model", "vehicle", "--mode", "physical", "--fleet", "20"]
-    args += ["--steps", "60", "--seed", "3"]
-    forked, here = tmp_path / "forked.rrd", tmp_path / "here.rrd"
-    # the command as `swarmsim` runs it, and then whether its own process imported rerun
+    run = ["run", "paper/case-1", "--steps", "5", "-q", "--out"]
     code = (
-        "import sys; from swarmsim.cli.main import main\n"
-        f"code = main({[*args, '--out', str(tmp_path / 'a'), '--rerun', str(forked)]!r})\n"
-        "print('rerun imported here:', 'rerun' in sys.modules); sys.exit(code)"
+        "import sys, swarmsim, swarmsim.cli.run\n"
+        "from swarmsim.cli.main import build_parser, main\n"
+        "from swarmsim.recording import RecordingError\n"
+        "build_parser()\n"
+        f"assert main({[*run, str(tmp_path / 'a')]!r}) == 0\n"
+        "print('rerun' in sys.modules)\n"
+        f"assert main({[*run, str(tmp_path / 'b'), '--rerun', str(tmp_path / 'b.rrd')]!r}) == 0\n"
+        "print('rerun' in sys.modules)\n"
     )
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr
-    assert "made in a recorder process forked before the simulation" in run.stdout
-    # the point of the fork: the run's process leaves rerun to the recorder
-    assert "rerun imported here: False" in run.stdout
-    assert [p.name for p in tmp_path.iterdir() if "pending" in p.name] == []
-    assert main([*args, "--out", str(tmp_path / "b"), "--rerun", str(here)]) == 0
-    assert "made in this process" in capsys.readouterr().out
-    a, b = recorded_content(forked), recorded_content(here)
-    assert a.keys() == b.keys()
-    for key in ("/buffers/pp4/output", "/factory/floor/vehicles", "/events", "/routes/u_c"):
-        assert any(k[0] == key for k in a), key  # the comparison covers these
-    # every entity and component the same (no wall-clock start time is recorded)
-    assert [k for k in a if not a[k].equals(b[k])] == []
-    assert ("/__properties", True, "RecordingInfo:name") in a
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False", "True"]
+    assert (tmp_path / "b.rrd").is_file()
 
 
 def recorded_content(path) -> dict[tuple[str, bool, str], pa.Table]:
@@ -319,14 +309,15 @@ def recorded_content(path) -> dict[tuple[str, bool, str], pa.Table]:
     return out
 
 
-def test_a_recording_that_fails_in_the_recorder_process_exits_2(tmp_path):
-    """With RERUN=off rerun writes nothing: the forked recorder's RecordingError reaches the
-    command, which exits 2 naming it; the run's results stay, no .rrd is left."""
+def test_a_recording_that_fails_exits_2_and_leaves_no_rrd(tmp_path):
+    """With RERUN=off rerun writes nothing: the RecordingError reaches the command, which
+    exits 2 naming it; the run's results stay, and neither the .rrd nor the folders made
+    for it are left."""
     import os
     import subprocess
     import sys
 
-    out, rrd = tmp_path / "res", tmp_path / "veh.rrd"
+    out, rrd = tmp_path / "res", tmp_path / "new" / "deeper" / "veh.rrd"
     cli = [sys.executable, "-m", "swarmsim.cli.main", "run", "paper/case-2-3", "--model"]
     cli += ["vehicle", "--steps", "20", "--out", str(out), "--rerun", str(rrd), "-q"]
     run = subprocess.run(
@@ -414,42 +405,27 @@ def test_swarmsim_run_rerun_vehicles_lie_on_the_floor_plan_at_every_tick(tmp_pat
     assert (cls == 4).any()  # some vehicle is drawn broken
 
 
-def test_a_run_that_fails_while_the_recorder_works_leaves_no_recording(tmp_path):
-    """The forked recorder records while the results are written, under a pending name;
-    when writing the results fails, neither the .rrd nor the pending file is left, and the
-    earlier results stay as they were."""
-    import subprocess
-    import sys
+def test_a_run_that_fails_writing_its_results_leaves_no_recording(tmp_path, monkeypatch):
+    """The recording is made only once the results are in place: when writing them fails,
+    no .rrd is made and the earlier results stay as they were."""
+    import swarmsim.cli.run as run_mod
 
     out, rrd = tmp_path / "res", tmp_path / "veh.rrd"
     args = ["run", "paper/case-2-3", "--model", "vehicle", "--steps", "30", "--out", str(out)]
     assert main([*args, "-q"]) == 0  # the earlier results
     before = _listing(out)
-    code = f"""
-import os, time
-import swarmsim.cli.run as run_mod
-from swarmsim.cli.main import main
-real, calls = run_mod.write_parquet, []
-def failing(frame, target):
-    calls.append(target)
-    if len(calls) == 2:
-        for _ in range(100):  # until the recorder has written its pending file
-            time.sleep(0.05)
-            if any("pending" in n for n in os.listdir({str(tmp_path)!r})):
-                print("pending seen")
-                break
-        raise OSError("disk full")
-    return real(frame, target)
-run_mod.write_parquet = failing
-try:
-    main({[*args, "-q", "--rerun", str(rrd)]!r})
-except OSError as exc:
-    print("raised", exc)
-"""
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.split("\n")[:2] == ["pending seen", "raised disk full"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # no .rrd, nothing pending
+    real, calls = run_mod.write_parquet, []
+
+    def failing(frame, target):
+        calls.append(target)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        return real(frame, target)
+
+    monkeypatch.setattr(run_mod, "write_parquet", failing)
+    with pytest.raises(OSError, match="disk full"):
+        main([*args, "-q", "--rerun", str(rrd)])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # no .rrd, no temporary
     assert _listing(out) == before
 
 
@@ -457,99 +433,39 @@ def _listing(d) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(d.iterdir())}
 
 
-def test_a_recording_inside_the_results_directory_survives_its_replacement(tmp_path):
-    """`--rerun` may name a file inside `--out` (a subfolder too). The forked recorder must
-    not write into that directory before the results replace it whole: here the results
-    are written only once the recorder's pending file exists, the order a slow disk or a
-    large run gives (which once lost the recording and ended in a traceback)."""
-    import subprocess
-    import sys
-
-    out = tmp_path / "res"
-    args = ["run", "paper/case-1", "--steps", "20", "--out", str(out), "-q"]
-    code = f"""
-import pathlib, sys, time
-import swarmsim.cli.run as run_mod
-from swarmsim.cli.main import main
-real = run_mod.write_parquet
-def after_the_recorder(frame, target):
-    for _ in range(200):  # until the recorder has written its pending file
-        if any("pending" in p.name for p in pathlib.Path({str(tmp_path)!r}).rglob("*")):
-            break
-        time.sleep(0.05)
-    else:
-        sys.exit("no pending file seen")
-    return real(frame, target)
-run_mod.write_parquet = after_the_recorder
-sys.exit(main({args!r} + sys.argv[1:]))
-"""
-    for rrd in (out / "rec" / "run.rrd", out / "run.rrd"):  # a new results directory, then one
-        run = subprocess.run(
-            [sys.executable, "-c", code, "--rerun", str(rrd)],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert run.returncode == 0, run.stderr
-        assert table(rrd, "/buffers/pp1/input", "Scalars:scalars").num_rows == 21
-        assert (out / "summary.json").is_file()
-        assert [p for p in tmp_path.rglob("*") if "pending" in p.name] == []
-    assert not (out / "rec").exists()  # the second run replaced the first one's results
-
-
-def test_a_failed_run_removes_the_directories_made_for_its_recording(tmp_path):
-    """A recording into a folder that does not exist yet: when the run fails after the
-    recorder has made that folder, the folder goes with the pending file."""
-    import subprocess
-    import sys
-
-    out, rrd = tmp_path / "res", tmp_path / "new" / "deeper" / "run.rrd"
-    args = ["run", "paper/case-1", "--steps", "20", "--out", str(out), "-q", "--rerun", str(rrd)]
-    code = f"""
-import os, sys, time
-import swarmsim.cli.run as run_mod
-from swarmsim.cli.main import main
-def failing(frame, target):
-    for _ in range(200):  # until the recorder has made the folder and written into it
-        if os.path.isdir({str(rrd.parent)!r}) and os.listdir({str(rrd.parent)!r}):
-            raise OSError("disk full")
-        time.sleep(0.05)
-    sys.exit("the recorder made no folder")
-run_mod.write_parquet = failing
-try:
-    main({args!r})
-except OSError as exc:
-    print("raised", exc)
-"""
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.startswith("raised disk full")
-    assert sorted(p.name for p in tmp_path.iterdir()) == []
-
-
-def test_a_recorder_killed_midway_is_a_clear_error_and_the_results_stay(tmp_path):
-    """The recorder process killed outright (as the OOM killer would): exit 2 with a message
-    that says the results are complete and how to record them, not a traceback."""
-    import subprocess
-    import sys
+def test_ctrl_c_while_recording_leaves_the_results_and_no_rrd(tmp_path, monkeypatch, capsys):
+    """Interrupted halfway through the recording (the file is open and partly sent): exit
+    130, the results are complete, and no .rrd or temporary file is left."""
+    import rerun as rr
 
     out, rrd = tmp_path / "res", tmp_path / "run.rrd"
-    code = f"""
-import os, signal, sys
-import swarmsim.cli.run as run_mod
-from swarmsim.cli.main import main
-def record_replicate(*args, **kwargs):  # what the forked recorder runs: it dies
-    os.kill(os.getpid(), signal.SIGKILL)
-run_mod.record_replicate = record_replicate
-sys.exit(main(["run", "paper/case-1", "--steps", "20", "--out", {str(out)!r}, "-q",
-               "--rerun", {str(rrd)!r}]))
-"""
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 2, run.stderr
-    assert "ended unexpectedly (exit code -9)" in run.stderr
-    assert f"the results in {out} are complete" in run.stderr
-    assert "Traceback" not in run.stderr
+    real, sent = rr.RecordingStream.send_columns, []
+
+    def interrupted(self, *args, **kwargs):
+        sent.append(args)
+        if len(sent) == 3:
+            raise KeyboardInterrupt
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(rr.RecordingStream, "send_columns", interrupted)
+    args = ["run", "paper/case-2-3", "--steps", "20", "--out", str(out), "-q"]
+    assert main([*args, "--rerun", str(rrd)]) == 130
+    assert len(sent) == 3  # it did stop in the middle of the recording
+    assert "interrupted" in capsys.readouterr().err
     assert (out / "summary.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+def test_a_recording_inside_the_results_directory(tmp_path):
+    """`--rerun` may name a file inside `--out` (a subfolder too): it is written once the
+    results directory is in place, and a later run replaces that directory whole."""
+    out = tmp_path / "res"
+    args = ["run", "paper/case-1", "--steps", "20", "--out", str(out), "-q"]
+    for rrd in (out / "rec" / "run.rrd", out / "run.rrd"):  # a new results directory, then one
+        assert main([*args, "--rerun", str(rrd)]) == 0
+        assert table(rrd, "/buffers/pp1/input", "Scalars:scalars").num_rows == 21
+        assert (out / "summary.json").is_file()
+    assert not (out / "rec").exists()  # the second run replaced the first one's results
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import shutil
 import time
@@ -17,17 +16,9 @@ from swarmsim.cli.common import (
     progress_bar,
     staged_directory,
 )
-from swarmsim.cli.run_rerun import (
-    check_rrd_beside_results,
-    commit_recording,
-    missing_directories,
-    pending_name,
-    record_replicate,
-    recording_job,
-)
+from swarmsim.cli.run_rerun import check_rrd_beside_results, record_replicate
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
-from swarmsim.recording.background import RecorderEnded, RecorderProcess, start_recorder
 from swarmsim.recording.inputs import check_rrd_target, check_samples_per_step
 
 __all__ = ["register", "run"]
@@ -185,32 +176,10 @@ def run(args: argparse.Namespace) -> int:
         check_rrd_beside_results(args.rerun, out)
     steps = scenario.steps if args.steps is None else args.steps
     _check_memory(args.replicates, steps, scenario.factory.n_buffers)
-    # Forked before the simulation, so that rerun is imported while the run simulates.
-    recorder = start_recorder() if args.rerun is not None else None
-    # The recorder writes the .rrd under this name first; it becomes FILE.rrd only once the
-    # results directory is in place, so a run that fails leaves neither.
-    pending = pending_name(args.rerun, out) if recorder is not None else None
-    # directories the recorder may create on the way to the pending file (removed again,
-    # when still empty, if the run fails)
-    created = missing_directories(pending) if pending is not None else []
-    try:
-        with recorder or contextlib.nullcontext():
-            return _run(args, scenario, out, recorder, pending)
-    finally:  # after the recorder has stopped: nothing can write it any more
-        if pending is not None:
-            pending.unlink(missing_ok=True)
-            for directory in created:  # deepest first; only empty ones go
-                with contextlib.suppress(OSError):
-                    directory.rmdir()
+    return _run(args, scenario, out)
 
 
-def _run(
-    args: argparse.Namespace,
-    scenario,
-    out: Path,
-    recorder: RecorderProcess | None,
-    pending: Path | None,
-) -> int:
+def _run(args: argparse.Namespace, scenario, out: Path) -> int:
     steps = scenario.steps if args.steps is None else args.steps
     seed = scenario.seed if args.seed is None else args.seed
     t0 = time.perf_counter()
@@ -233,10 +202,6 @@ def _run(
     # The aggregate model's trajectories are written block by block: as one tidy frame
     # they would take about three times the memory of the levels.
     tables = getattr(result, "batched_tables", result.tables)()
-    job = recording_job(args, result, scenario, summary, tables) if args.rerun else None
-    if recorder is not None:
-        # Everything the recording needs is in memory: it is made while the results are written.
-        recorder.submit(record_replicate, out, pending, **job)
     with staged_directory(out) as stage:
         for name, frame in tables.items():
             write_parquet(frame, stage / f"{name}.parquet")
@@ -247,27 +212,16 @@ def _run(
                 f"# scenario {scenario.name} from {scenario.source}\n", stage / "scenario.toml"
             )
         write_json(summary, stage / "summary.json")
-    rrd: Path | None = None
-    if recorder is not None:
-        try:
-            recorder.result()
-        except RecorderEnded as exc:  # killed (e.g. out of memory): the results are fine
-            raise SwarmsimError(
-                f"--rerun = {str(args.rerun)!r}: {exc}; the results in {out} are complete, "
-                f"`swarmsim rerun {out} --out FILE.rrd` records them"
-            ) from None
-        commit_recording(pending, args.rerun)
-        rrd = args.rerun
-    elif job is not None:
-        rrd = record_replicate(out, args.rerun, **job)
+    rrd = None  # recorded once the results are in place: if it fails, they are complete
+    if args.rerun is not None:
+        rrd = record_replicate(args, out, result, scenario, summary, tables)
     if not args.quiet:
         files = [f"{name}.parquet" for name in tables] + ["summary.json", "scenario.toml"]
         print(_report(summary, out, design_notes(scenario, summary["design"]), files))
         if rrd is not None:
-            how = "a recorder process forked before the simulation" if recorder else "this process"
             print(
                 f"  rerun recording of replicate {args.replicate}: {rrd} "
-                f"({rrd.stat().st_size / 1e6:.2f} MB, made in {how}); open it with: rerun {rrd}"
+                f"({rrd.stat().st_size / 1e6:.2f} MB); open it with: rerun {rrd}"
             )
     return 0
 

@@ -4,8 +4,7 @@
 uses); ``record_directory`` records from a results directory (``swarmsim rerun``).
 
 The names are loaded on first use (PEP 562): importing rerun takes about half a second,
-which :mod:`swarmsim.recording.background` (imported by every ``swarmsim run``) must not
-pay, since its point is to import rerun in another process.
+which ``import swarmsim`` and a ``swarmsim run`` without ``--rerun`` must not pay.
 """
 
 from __future__ import annotations

@@ -60,7 +60,7 @@ class RecordingError(SwarmsimError, ValueError):
         super().__init__(f"{source}: {key} = {value!r}: {allowed}")
 
     def __reduce__(self):
-        # picklable with its fields (e.g. raised in a worker or recorder process)
+        # picklable with its fields (e.g. raised in a worker process)
         return (type(self), (self.source, self.key, self.value, self.allowed))
 
 
