@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -67,7 +68,7 @@ def test_osp_sampling_catches_a_wrong_actuator():
 
     bad = osp_check(d, actuator=fires_half_the_time)
     assert bad.verdict == VIOLATED and "sampled actuator" in bad.reason
-    assert abs(bad.violating_state["z"]) > bad.certificate["z_critical"]
+    assert bad.violating_state["pvalue"] <= bad.certificate["level"]
 
 
 def test_network_condition_margin_is_delta_minus_two_gamma_on_the_cycle():
@@ -183,7 +184,9 @@ def test_counterexamples_are_reported_violated_with_a_state(capsys, file, violat
     rep = json.loads(out)
     assert status == 1 and rep["exit_status"] == 1
     assert rep["verdict"] == (HOLDS if extra_only else VIOLATED)
-    checks = {c["name"]: c for c in rep["checks"]}
+    checks = {
+        c["name"]: c for key in ("propositions", "extra_checks") for c in rep[key]
+    }
     for name in violated:
         assert checks[name]["verdict"] == VIOLATED, name
         assert checks[name]["kind"] == ("extra" if name.startswith("plant") else "proposition")
@@ -212,8 +215,13 @@ def test_extra_check_is_labelled_and_sets_the_exit_status_only_when_strict():
     assert {r.name for r in rep.extras} == {
         f"plant9.{k}" for k in ("visited", "random", "adversarial")
     }
-    props, extras = rep.text().split("Extra robustness checks (not propositions of the paper")
-    assert "not certified" in props and "plant9" not in props
+    text = rep.text()
+    head = rep.headline()
+    assert text.startswith(head)
+    assert "not certified" in head and head.endswith("exit status 0")
+    assert "does not change the exit status without --strict" in head
+    props, extras = text[len(head) :].split("Extra robustness checks (not propositions")
+    assert "plant9" not in props
     assert "[not applicable] Prop. 9 (49)" in props
     assert "unless --strict" in extras and "[   violated   ]" in extras
     assert "violating state for plant9.visited [extra]" in extras
@@ -231,6 +239,7 @@ def test_half_delta_drift_is_positive_by_a_clear_amount():
 def test_paper_cases_exit_status(capsys):
     status, out = run_cli(capsys, "paper/case-1", "--no-montecarlo", "--random-states", "2000")
     assert status == 0 and "stability certified by Prop. 6, Prop. 7 (30)" in out
+    assert "on the boundary of (47) (margin 0 to rounding): exit status 0" in out
     status, out = run_cli(capsys, "paper/case-2-2", "--no-montecarlo", "--random-states", "2000")
     assert status == 0 and "not applicable" in out  # never counted as passed, but not a failure
     assert "not certified" in out and "Extra robustness" not in out
@@ -243,6 +252,8 @@ def test_usage_and_scenario_errors_exit_2(capsys, tmp_path):
     bad.write_text('name = "x"\nsteps = -3\n')
     assert main(["check", str(bad)]) == 2
     assert main(["check", "paper/case-1", "--random-states", "0"]) == 2
+    assert main(["check", "paper/case-1", "--alpha", "1.5"]) == 2
+    assert main(["check", "paper/case-1", "--adversarial-starts", "0"]) == 2
 
 
 def test_montecarlo_agrees_with_the_simulator_and_catches_a_wrong_one():
@@ -283,3 +294,91 @@ def test_pp_without_inbound_routes_is_no_delay_mismatch():
     sc, d = dsg("examples/custom-graph")
     reason = applicability(sc, d)["prop9"]
     assert "PP 4: designed for delay 3, plant [1, 3]" in reason and "PP 1" not in reason
+
+
+# ------------------------------------------------------------------ report structure (issue 9 §1)
+SELF_CHECKS = {"osp", "local", "prop8", "montecarlo"}
+
+
+def test_self_checks_have_their_own_section_and_are_not_counted_as_propositions(capsys):
+    rep = run_checks(
+        load_scenario("paper/case-1"),
+        random_states=500,
+        adversarial_starts=1,
+        simulator=simulate_aggregate,
+        mc_replicates=300,
+    )
+    assert {r.name for r in rep.self_checks} == SELF_CHECKS
+    assert not SELF_CHECKS & {r.name for r in rep.propositions}
+    assert rep.counts()[HOLDS] == sum(r.holds for r in rep.propositions)
+    head, *sections = rep.text().split("\n\n")
+    props = next(s for s in sections if s.startswith("Proposition checks"))
+    selfs = next(s for s in sections if s.startswith("Implementation self-checks"))
+    assert "osp" not in props and "montecarlo" not in props and "KYP" not in props
+    assert all(name in selfs for name in ("osp", "local", "prop8", "montecarlo"))
+    assert "implementation self-checks: 3 pass, 0 fail, 1 not applicable" in head
+    d = rep.to_dict()
+    assert {c["name"] for c in d["self_checks"]} == SELF_CHECKS
+    assert all(c["kind"] == "self-check" for c in d["self_checks"])
+    assert all(c["kind"] == "proposition" for c in d["propositions"])
+    assert d["alpha"] == 1e-3 and d["headline"] == rep.headline()
+    # The sampled checks share alpha (Bonferroni): the family-wise rate is the report's alpha.
+    assert rep["osp"].certificate["alpha"] + rep["montecarlo"].certificate["alpha"] == 1e-3
+
+
+def test_checks_at_another_index_are_propositions_not_self_checks():
+    _, d = dsg("paper/case-1")
+    assert local_check(d).kind == "self-check" and osp_check(d).kind == "self-check"
+    assert local_check(d, gamma=0.9 * d.gamma_m).kind == "proposition"
+    assert osp_check(d, index=2 * d.delta).kind == "proposition"
+
+
+def test_a_failing_self_check_sets_exit_status_1_and_says_why():
+    sc, d = dsg("paper/case-1")
+    rep = run_checks(sc, random_states=300, adversarial_starts=1, montecarlo=False)
+    broken = osp_check(d, actuator=lambda u, r: np.sign(u) * (r < 0.5))
+    bad = dataclasses.replace(
+        rep, results=tuple(broken if r.name == "osp" else r for r in rep.results)
+    )
+    assert bad.verdict == HOLDS and bad.self_check_verdict == VIOLATED
+    assert bad.exit_status == 1 and bad.certified_by == []
+    assert "implementation self-check failed (osp)" in bad.headline()
+    assert bad.headline().endswith("exit status 1")
+
+
+def test_a_design_on_the_boundary_says_so():
+    sc, d = dsg("paper/case-1")  # delta = "min": margin 0 exactly
+    r = network_check(d)
+    assert r.holds and r.margin_is_zero and r.reason.startswith("on the boundary of (47)")
+    assert "margin +0" not in r.line()
+    above = design(sc.factory, dataclasses.replace(sc.control, delta=1.5), sc.transport.delays)
+    r2 = network_check(above)
+    assert r2.holds and not r2.margin_is_zero and "boundary" not in r2.reason
+    assert "margin +0.3889" in r2.line()
+
+
+@pytest.mark.parametrize(
+    ("target", "strict"),
+    [
+        ("paper/case-1", False),
+        ("paper/case-2-1", False),
+        ("paper/case-3-3", False),
+        ("paper/case-3-3", True),
+        (f"{COUNTER}/procedure2-nominal-below-true.toml", False),
+        (f"{COUNTER}/procedure2-nominal-below-true.toml", True),
+        (f"{COUNTER}/star-cyclic-formula.toml", True),
+    ],
+)
+def test_headline_states_the_exit_status_really_returned(capsys, target, strict):
+    args = [target, "--no-montecarlo", "--random-states", "300", "--adversarial-starts", "1"]
+    args += ["--strict"] if strict else []
+    status, out = run_cli(capsys, *args)
+    headline = out.split("\n\n")[0]
+    assert headline.endswith(f"exit status {status}"), headline
+    assert len(re.findall(r"exit status \d", out)) == 1  # no other, contradicting, claim
+    status_json, out_json = run_cli(capsys, *args, "--json")
+    rep = json.loads(out_json)
+    assert status_json == status == rep["exit_status"]
+    assert rep["headline"].endswith(f"exit status {status}")
+    if strict and "nominal-below" in target:
+        assert status == 1 and "strict mode: extra robustness check violated" in headline

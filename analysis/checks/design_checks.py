@@ -7,24 +7,46 @@ from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
-from swarmsim.analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
+from swarmsim.analysis.checks.result import (
+    HOLDS,
+    NOT_APPLICABLE,
+    PROPOSITION,
+    SELF_CHECK,
+    VIOLATED,
+    CheckResult,
+)
+from swarmsim.analysis.checks.sampling import binomial_pvalues
 from swarmsim.control.actuator import actuate
+from swarmsim.theory.compensator import PSD_TOL
 from swarmsim.theory.design import Design
-from swarmsim.theory.local import local_certificate
+from swarmsim.theory.local import EIG_TOL, local_certificate
+from swarmsim.theory.network import MARGIN_TOL
 
-__all__ = ["OSP_GRID", "OSP_TOL", "local_check", "network_check", "osp_check", "prop8_check"]
+__all__ = [
+    "OSP_GRID",
+    "OSP_TOL",
+    "actuator_pvalues",
+    "local_check",
+    "network_check",
+    "osp_check",
+    "prop8_check",
+]
 
 #: Points of the dense y_c grid of the exact OSP check (per route).
 OSP_GRID = 40_001
 #: E[u_a y_c] - delta E[u_a^2] above -OSP_TOL counts as >= 0 (rounding), units of material.
 OSP_TOL = 1e-12
-#: Actuator samples per grid point, grid points sampled, and the family-wise false-alarm rate
-#: of the sampled confirmation (Bonferroni over points and routes).
+#: Actuator draws per tested point, evenly spread grid points tested per route, and the fixed
+#: probe probabilities at which the actuator is also tested (both signs), so that a wrong
+#: actuator is caught even on designs whose guidance is always 0 or saturated.
 OSP_SAMPLES = 4000
 OSP_SAMPLE_POINTS = 41
+OSP_PROBES = (0.01, 0.1, 0.3, 0.5, 0.7, 0.9, 0.99)
+#: Default false-alarm rate of the sampled part (Bonferroni over its points and routes).
 OSP_ALPHA = 1e-3
+#: Largest number of uniforms drawn at once (memory), as routes are tested in blocks.
+_DRAW_BLOCK = 4_000_000
 
 Actuator = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -40,24 +62,60 @@ def _grid(design: Design) -> np.ndarray:
     return np.vstack([base, edges.reshape(-1, c.delta.size)])
 
 
+def actuator_pvalues(
+    u_c: np.ndarray, actuator: Actuator, rng: np.random.Generator, samples: int = OSP_SAMPLES
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact test of ``actuator`` against (8) at every entry of ``u_c`` (``(P, M)``).
+
+    Each entry gets ``samples`` draws. Under (8) a draw is ``sign(u_c)`` with probability
+    ``|u_c|`` and 0 otherwise, so anything else (a ``-1`` where ``u_c > 0``, a firing where
+    ``u_c = 0``, a value outside {-1, 0, 1}) is impossible and gives p-value 0, and the number
+    of firings is ``Binomial(samples, |u_c|)``: :func:`binomial_pvalues`. Returns the p-values,
+    the firing counts and the impossible-draw counts, each ``(P, M)``.
+    """
+    u_c = np.asarray(u_c, dtype=float)
+    pts, m = u_c.shape
+    fired = np.zeros((pts, m), dtype=np.int64)
+    impossible = np.zeros((pts, m), dtype=np.int64)
+    block = max(1, _DRAW_BLOCK // (samples * pts))
+    for lo in range(0, m, block):
+        u = u_c[:, lo : lo + block]
+        draws = np.asarray(
+            actuator(np.broadcast_to(u, (samples, *u.shape)), rng.random((samples, *u.shape))),
+            dtype=float,
+        )
+        nonzero = draws != 0
+        impossible[:, lo : lo + block] = (nonzero & (draws != np.sign(u)[None])).sum(axis=0)
+        fired[:, lo : lo + block] = nonzero.sum(axis=0)
+    p = np.where(impossible > 0, 0.0, binomial_pvalues(fired, samples, np.abs(u_c)))
+    return p, fired, impossible
+
+
 def osp_check(
     design: Design,
     index: np.ndarray | float | None = None,
     *,
     rng: np.random.Generator | None = None,
     actuator: Actuator = actuate,
+    alpha: float = OSP_ALPHA,
 ) -> CheckResult:
     """(46) for every route: ``E[u_a y_c] - delta E[u_a^2] >= 0`` for all y_c.
 
     Exact part: with ``E[u_a] = u_c`` and ``E[u_a^2] = |u_c|`` the left side is
-    ``u_c y_c - delta |u_c|``, evaluated on a dense grid of y_c. Sampled part: at
-    ``OSP_SAMPLE_POINTS`` grid points per route, ``OSP_SAMPLES`` draws of ``actuator`` estimate
-    the same quantity; each estimate must agree with the exact value (z test, Bonferroni at
-    ``OSP_ALPHA``). ``index`` is the OSP index to test (default: the design's dead zones).
+    ``u_c y_c - delta |u_c|``, evaluated on a dense grid of y_c. Sampled part: the actuator as
+    implemented, tested against (8) at ``OSP_SAMPLE_POINTS`` grid points and the dead-zone edges
+    of every route and at the probe probabilities ``OSP_PROBES``, ``OSP_SAMPLES`` draws each, by
+    the exact binomial test of :func:`actuator_pvalues`; the family-wise false-alarm rate of
+    the sampled part is ``alpha`` (Bonferroni over points and routes).
+
+    ``index`` is the OSP index to test. By default it is the design's dead zone, where the exact
+    part holds by construction of the controller (sign of ``y_c``, 0 inside the dead zone): the
+    check is then an implementation self-check; with another index it checks (46) itself.
     """
     c = design.controllers
     m = c.delta.size
     delta = c.delta if index is None else np.broadcast_to(np.asarray(index, dtype=float), (m,))
+    kind = SELF_CHECK if index is None else PROPOSITION
     y = _grid(design)
     u = c.guidance(y)
     value = u * y - delta[None, :] * np.abs(u)
@@ -65,37 +123,25 @@ def osp_check(
     worst_val = value[worst, np.arange(m)]
     exact_margin = float(worst_val.min()) + 0.0  # + 0.0: no "-0" in reports
 
-    # Sampled confirmation: the actuator as implemented, not its moments.
+    # Sampled part: the actuator as implemented, not its moments.
     rng = rng if rng is not None else np.random.default_rng(46)
-    # Evenly spread grid points plus the dead-zone edges, where a wrong actuator shows first.
+    # Evenly spread grid points plus the dead-zone edges, where a wrong actuator shows first,
+    # plus the probes (u_c = +-p), which reach probabilities a saturating design never uses.
     pick = np.concatenate(
         [
             np.linspace(0, OSP_GRID - 1, OSP_SAMPLE_POINTS).astype(int),
             np.arange(OSP_GRID, y.shape[0]),
         ]
     )
-    ys, us = y[pick], u[pick]
-    draws = actuator(
-        np.broadcast_to(us, (OSP_SAMPLES, *us.shape)), rng.random((OSP_SAMPLES, *us.shape))
-    )
-    sample = draws * ys[None] - delta[None, None, :] * draws**2
-    est = sample.mean(axis=0)
-    exact = us * ys - delta[None, :] * np.abs(us)
-    # Under (8) one draw is w = sign(u_c) y_c - delta with probability p = |u_c|, else 0, so the
-    # estimate's standard error is |w| sqrt(p (1 - p) / n) exactly.
-    p = np.abs(us)
-    w = np.sign(us) * ys - delta[None, :]
-    se = np.abs(w) * np.sqrt(p * (1.0 - p) / OSP_SAMPLES)
-    diff = est - exact
-    exact_tol = OSP_TOL * (1.0 + np.abs(ys))
-    z = np.where(
-        se > 0, diff / np.where(se > 0, se, 1.0), np.where(np.abs(diff) <= exact_tol, 0.0, np.inf)
-    )
-    z_crit = float(stats.norm.isf(OSP_ALPHA / (2 * z.size)))
-    z_max = float(np.abs(z).max())
+    probes = np.concatenate([np.asarray(OSP_PROBES), -np.asarray(OSP_PROBES)])
+    us = np.vstack([u[pick], np.repeat(probes[:, None], m, axis=1)])
+    ys = np.vstack([y[pick], np.full((probes.size, m), np.nan)])
+    pval, fired, impossible = actuator_pvalues(us, actuator, rng)
+    level = alpha / pval.size
+    p_min = float(pval.min())
 
     exact_ok = exact_margin >= -OSP_TOL
-    sampled_ok = z_max <= z_crit
+    sampled_ok = p_min > level
     labels = design.factory.route_labels()
     details = pd.DataFrame(
         {
@@ -103,33 +149,38 @@ def osp_check(
             "delta": delta,
             "worst_y_c": y[worst, np.arange(m)],
             "worst_value": worst_val,
-            "sampled_max_abs_z": np.abs(z).max(axis=0),
+            "sampled_min_pvalue": pval.min(axis=0),
         }
     )
     cert = {
         "grid_points": int(y.shape[0]),
         "exact_min": exact_margin,
+        "tolerance": OSP_TOL,
         "samples_per_point": OSP_SAMPLES,
-        "sampled_points": OSP_SAMPLE_POINTS,
-        "sampled_max_abs_z": z_max,
-        "z_critical": z_crit,
-        "alpha": OSP_ALPHA,
+        "sampled_points": int(pval.shape[0]),
+        "probes": list(OSP_PROBES),
+        "test": "exact binomial (equal-tail) per point; impossible draws reject",
+        "min_pvalue": p_min,
+        "level": level,
+        "alpha": alpha,
         "index": delta.tolist(),
     }
     passive_only = bool((delta <= 0).all())
     if exact_ok and sampled_ok:
-        kind = "passive only (delta = 0)" if passive_only else f"OSP with index {delta.min():.4g}"
+        what = "passive only (delta = 0)" if passive_only else f"OSP with index {delta.min():.4g}"
         return CheckResult(
             "osp",
             "OSP (46)",
             HOLDS,
-            f"{kind} on {y.shape[0]} y_c values per route; sampled actuator agrees (max |z| {z_max:.2f} "
-            f"<= {z_crit:.2f})",
+            f"{what} on {y.shape[0]} y_c values per route; sampled actuator agrees with (8) at "
+            f"{pval.shape[0]} points per route (smallest p-value {p_min:.3g} > {level:.2g})",
             exact_margin,
             "units of material",
             cert,
             None,
             details,
+            kind=kind,
+            margin_tol=OSP_TOL,
         )
     if not exact_ok:
         e = int(np.argmin(worst_val))
@@ -145,22 +196,45 @@ def osp_check(
             f"y_c = {state['y_c']:.4g}"
         )
     else:
-        k, e = np.unravel_index(int(np.argmax(np.abs(z))), z.shape)
+        k, e = np.unravel_index(int(np.argmin(pval)), pval.shape)
         state = {
             "route": f"{labels[e][0]}->{labels[e][1]}",
-            "y_c": float(ys[k, e]),
+            "y_c": None if np.isnan(ys[k, e]) else float(ys[k, e]),
             "u_c": float(us[k, e]),
-            "sampled": float(est[k, e]),
-            "exact": float(exact[k, e]),
-            "z": float(z[k, e]),
+            "fired": int(fired[k, e]),
+            "expected": float(abs(us[k, e]) * OSP_SAMPLES),
+            "impossible_draws": int(impossible[k, e]),
+            "pvalue": float(pval[k, e]),
         }
+        where = "a probe" if state["y_c"] is None else f"y_c = {state['y_c']:.4g}"
+        what = (
+            f"{state['impossible_draws']} draws that (8) rules out"
+            if impossible[k, e]
+            else f"{fired[k, e]} firings in {OSP_SAMPLES} draws, expected {state['expected']:.1f}"
+        )
         reason = (
-            f"the sampled actuator disagrees with (8): |z| = {abs(z[k, e]):.1f} > {z_crit:.2f} on route "
-            f"{state['route']} at y_c = {state['y_c']:.4g}"
+            f"the sampled actuator disagrees with (8) on route {state['route']} at u_c = "
+            f"{us[k, e]:.4g} ({where}): {what} (p-value {pval[k, e]:.3g} <= {level:.2g})"
         )
     return CheckResult(
-        "osp", "OSP (46)", VIOLATED, reason, exact_margin, "units of material", cert, state, details
+        "osp",
+        "OSP (46)",
+        VIOLATED,
+        reason,
+        exact_margin,
+        "units of material",
+        cert,
+        state,
+        details,
+        kind=kind,
+        margin_tol=OSP_TOL,
     )
+
+
+def network_tolerance(design: Design) -> float:
+    """Rounding tolerance of the margin of (47), units of material: the eigen-solver's
+    tolerance scaled by the size of the matrix's entries."""
+    return MARGIN_TOL * (1.0 + float(design.delta.max()) + 4.0 * float(design.gamma_m.max()))
 
 
 def network_check(design: Design) -> CheckResult:
@@ -171,6 +245,21 @@ def network_check(design: Design) -> CheckResult:
     """
     net = design.network
     cert = {**net.to_dict(), "delta": design.delta.tolist(), "gamma_m": design.gamma_m.tolist()}
+    tol = network_tolerance(design)
+    cert["tolerance"] = tol
+    if net.holds and abs(net.margin) <= tol:
+        return CheckResult(
+            "network",
+            "Prop. 5 (47)",
+            HOLDS,
+            "on the boundary of (47): diag(delta) - B^T Gamma B >= 0 with smallest eigenvalue "
+            f"0 to rounding (|{net.margin:.2g}| <= {tol:.1g}); delta {design.delta.min():.4g}, "
+            f"delta_min {net.delta_min:.4g}",
+            net.margin,
+            "units of material",
+            cert,
+            margin_tol=tol,
+        )
     if net.holds:
         return CheckResult(
             "network",
@@ -180,6 +269,7 @@ def network_check(design: Design) -> CheckResult:
             net.margin,
             "units of material",
             cert,
+            margin_tol=tol,
         )
     from swarmsim.theory.network import network_matrix
 
@@ -204,12 +294,18 @@ def network_check(design: Design) -> CheckResult:
         "units of material",
         cert,
         state,
+        margin_tol=tol,
     )
 
 
 def local_check(design: Design, gamma: np.ndarray | None = None) -> CheckResult:
     """KYP certificate of ``(0, gamma I, 0.5 I)`` dissipativity (Procedure 1 / Prop. 6's first
-    step) for every PP without a compensator, at ``gamma`` (default the design's gamma_m)."""
+    step) for every PP without a compensator, at ``gamma`` (default the design's gamma_m).
+
+    At the design's own gamma_m the KYP matrix is negative semidefinite by construction of
+    gamma_m = 1 / (2 (1 - h)): the check is an implementation self-check. At another ``gamma``
+    it checks the PP's dissipativity itself."""
+    kind = SELF_CHECK if gamma is None else PROPOSITION
     pps = [i for i, comp in enumerate(design.compensators) if comp is None]
     if not pps:
         return CheckResult(
@@ -217,6 +313,7 @@ def local_check(design: Design, gamma: np.ndarray | None = None) -> CheckResult:
             "Procedure 1 (KYP)",
             NOT_APPLICABLE,
             "every PP has a delay compensator; see Prop. 8",
+            kind=kind,
         )
     g = (
         design.gamma_m
@@ -241,6 +338,8 @@ def local_check(design: Design, gamma: np.ndarray | None = None) -> CheckResult:
             {"pps": len(pps)},
             None,
             details,
+            kind=kind,
+            margin_tol=EIG_TOL,
         )
     row = bad.iloc[0]
     return CheckResult(
@@ -253,12 +352,17 @@ def local_check(design: Design, gamma: np.ndarray | None = None) -> CheckResult:
         {"pps": len(pps)},
         row.to_dict(),
         details,
+        kind=kind,
+        margin_tol=EIG_TOL,
     )
 
 
 def prop8_check(design: Design) -> CheckResult:
     """Prop. 8: every PP's compensator certificate (Omega > 0, Abar^T Omega Abar - Omega <= 0,
-    lambda_max(Bbar^T Omega Bbar) / 2 = gamma_m of (44), Cbar = Bbar^T Omega Abar)."""
+    lambda_max(Bbar^T Omega Bbar) / 2 = gamma_m of (44), Cbar = Bbar^T Omega Abar).
+
+    The certificate is evaluated at its optimum (gamma_m of (44) is where it is tight), so it
+    holds by construction on a correct implementation: an implementation self-check."""
     comps = [(i, c) for i, c in enumerate(design.compensators) if c is not None]
     if not comps:
         return CheckResult(
@@ -266,6 +370,7 @@ def prop8_check(design: Design) -> CheckResult:
             "Prop. 8 (40)-(45)",
             NOT_APPLICABLE,
             f"law {design.law}: no PP has a delay compensator",
+            kind=SELF_CHECK,
         )
     rows = [{"pp": design.factory.pp_label(i), **c.certificate().to_dict()} for i, c in comps]
     details = pd.DataFrame(rows)
@@ -284,6 +389,8 @@ def prop8_check(design: Design) -> CheckResult:
             {"pps": len(comps)},
             None,
             details,
+            kind=SELF_CHECK,
+            margin_tol=PSD_TOL,
         )
     row = bad.iloc[0]
     return CheckResult(
@@ -298,4 +405,6 @@ def prop8_check(design: Design) -> CheckResult:
         {"pps": len(comps)},
         row.to_dict(),
         details,
+        kind=SELF_CHECK,
+        margin_tol=PSD_TOL,
     )

@@ -28,7 +28,14 @@ from scipy import optimize
 
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis.checks.plant import RoutePlant, route_plant
-from swarmsim.analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
+from swarmsim.analysis.checks.result import (
+    EXTRA,
+    HOLDS,
+    NOT_APPLICABLE,
+    PROPOSITION,
+    VIOLATED,
+    CheckResult,
+)
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 from swarmsim.theory.drift import drift_no_delay
@@ -329,20 +336,26 @@ def _result(
         "adversarial": "adversarial search results",
     }[kind]
     details = pd.DataFrame({"drift": drifts, "V": v})
-    extra = prob.key == "plant9"
+    kind = EXTRA if prob.key == "plant9" else PROPOSITION
+    cert["tolerance"] = tol
     if worst <= tol:
+        level = (
+            f"max drift 0 to rounding ({worst:.2g}, tolerance {tol:.1g})"
+            if abs(worst) <= tol
+            else f"max drift {worst:.4g} < 0"
+        )
         return CheckResult(
             name,
             prop,
             HOLDS,
-            f"max drift {worst:.4g} <= 0 (to rounding, {tol:.1g}) over {states.shape[0]} {what}; "
-            f"{storage}",
+            f"{level} over {states.shape[0]} {what}; {storage}",
             0.0 - worst,  # not -0.0
             "(units of material)^2",
             cert,
             None,
             details,
-            extra,
+            kind=kind,
+            margin_tol=tol,
         )
     state = {lab: float(x) for lab, x in zip(prob.labels, states[k], strict=True)}
     state = {"drift": worst, "V": float(v[k]), **state}
@@ -356,7 +369,8 @@ def _result(
         cert,
         state,
         details,
-        extra,
+        kind=kind,
+        margin_tol=tol,
     )
 
 
@@ -381,7 +395,7 @@ def drift_checks(
         prop = PROPS[key][0]
         if app[key] is not None:
             if key != "plant9":  # the true-plant check exists only where Prop. 9's hypothesis fails
-                out.append(CheckResult(key, prop, NOT_APPLICABLE, app[key]))
+                out.append(CheckResult(key, prop, NOT_APPLICABLE, app[key], kind=PROPOSITION))
             continue
         prob = probs[key]
         vis = _visited(scenario, design, plant, key, seed)
@@ -396,9 +410,10 @@ def drift_checks(
         # Multi-start: the worst random states and the worst visited one, plus fresh random ones.
         order = np.argsort(d_rnd)[::-1]
         half = max(1, adversarial_starts // 2)
-        starts = np.vstack(
-            [rnd[order[:half]], _random(scenario, plant, key, adversarial_starts - half, rng)]
-        )
+        starts = rnd[order[:half]]
+        if adversarial_starts > half:
+            fresh = _random(scenario, plant, key, adversarial_starts - half, rng)
+            starts = np.vstack([starts, fresh])
         found, vals, nfev = _adversarial(prob, starts)
         extra = {
             "starts": int(starts.shape[0]),

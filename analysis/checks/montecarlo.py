@@ -3,11 +3,21 @@
 At a few sampled states, the vehicle level runs one control step ``MC_REPLICATES`` times from
 that state (flows and disturbances off, nothing in transit); the mean of
 ``V(x(1)) - V(x(0))`` estimates the drift, and must agree with the exact value of
-``swarmsim.theory.drift`` within its confidence interval (z test, Bonferroni over the states at
-family-wise false-alarm rate ``MC_ALPHA``). With transport delays and matching compensators the
-storage function of Prop. 9 is used: with nothing in transit at step 0 the augmented state is
-``[x~; 0]``, and after one step it holds the dispatches of step 0, read from the simulator's
-per-route record.
+``swarmsim.theory.drift``. Under the model (8) that one-step change is a bounded variable whose
+variance and range are known exactly (:func:`~swarmsim.analysis.checks.sampling.step_moments`),
+so the agreement is judged by Bernstein's inequality at level ``alpha / states`` (Bonferroni
+over the states), plus a rounding tolerance ``ROUND_TOL * (1 + V(x(0)))``; where every actuator
+is deterministic (saturated or in its dead zone) only the rounding tolerance remains. A draw
+outside the range the model allows fails outright. No plug-in standard error is used: it is 0
+or tiny exactly where the old z test cried wolf.
+
+The states are chosen where the check has power: from a random pool, half are those where the
+omitted-variance defect (``E[u_a^2] = u_c^2`` instead of ``|u_c|``) would shift the drift most
+relative to the test's half-width, the rest are random states where some actuator fires.
+
+With transport delays and matching compensators the storage function of Prop. 9 is used: with
+nothing in transit at step 0 the augmented state is ``[x~; 0]``, and after one step it holds
+the dispatches of step 0, read from the simulator's per-route record.
 """
 
 from __future__ import annotations
@@ -18,23 +28,34 @@ from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+import scipy.sparse as sp
 
 from swarmsim.analysis.checks.drift_checks import delay_mismatches, random_levels
-from swarmsim.analysis.checks.result import HOLDS, NOT_APPLICABLE, VIOLATED, CheckResult
+from swarmsim.analysis.checks.result import (
+    HOLDS,
+    NOT_APPLICABLE,
+    SELF_CHECK,
+    VIOLATED,
+    CheckResult,
+)
+from swarmsim.analysis.checks.sampling import bernstein_halfwidth, step_moments
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
-from swarmsim.theory.drift import augmented_system, drift_compensated, drift_no_delay
+from swarmsim.theory.drift import augmented_system, quadratic_drift
 
-__all__ = ["MC_ALPHA", "MC_REPLICATES", "MC_STATES", "montecarlo_check"]
+__all__ = ["MC_ALPHA", "MC_REPLICATES", "MC_STATES", "ROUND_TOL", "montecarlo_check"]
 
 MC_STATES = 4
 MC_REPLICATES = 1000
+#: Default false-alarm rate of the check (Bonferroni over its states).
 MC_ALPHA = 1e-3
-#: Below this relative standard error a state's step is deterministic (rounding only).
-DETERMINISTIC_TOL = 1e-9
+#: Rounding tolerance of the simulated one-step change, relative to 1 + V(x(0)).
+ROUND_TOL = 1e-9
+#: Random states in the pool the check's states are chosen from, per state.
+POOL_PER_STATE = 50
 
 Simulator = Callable[..., object]
+DriftFormula = Callable[..., np.ndarray]
 
 
 def _default_simulator() -> Simulator | None:
@@ -60,6 +81,22 @@ def _u_a(result, replicates: int, m: int) -> np.ndarray:
     return out
 
 
+def _choose(
+    score: np.ndarray, firing: np.ndarray, states: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Indices of ``states`` pool states: the best-scoring half, then random firing ones."""
+    order = np.argsort(-np.where(firing, score, -np.inf), kind="stable")
+    n_fire = int(firing.sum())
+    best = list(order[: min(n_fire, (states + 1) // 2)])
+    rest = np.setdiff1d(np.flatnonzero(firing), best)
+    rng.shuffle(rest)
+    pick = best + list(rest[: states - len(best)])
+    if len(pick) < states:  # too few firing states: deterministic ones (rounding only)
+        others = np.setdiff1d(np.arange(score.size), pick)
+        pick += list(others[: states - len(pick)])
+    return np.asarray(pick, dtype=np.int64)
+
+
 def montecarlo_check(
     scenario: Scenario,
     design: Design,
@@ -69,9 +106,16 @@ def montecarlo_check(
     replicates: int = MC_REPLICATES,
     seed: int = 0,
     label: str | None = None,
+    alpha: float = MC_ALPHA,
+    drift_formula: DriftFormula = quadratic_drift,
 ) -> CheckResult:
     """Exact drift vs the Monte Carlo estimate of ``simulator`` (default the vehicle level in
-    ``aggregate`` mode) at ``states`` random states."""
+    ``aggregate`` mode) at ``states`` states; false-alarm rate at most ``alpha``.
+
+    ``drift_formula`` is the exact drift under test (``quadratic_drift(F, H, P, X, mu)`` of
+    :mod:`swarmsim.theory.drift`, on which ``drift_no_delay`` and ``drift_compensated`` are
+    built); the test's bound comes from the model's own moments, not from it.
+    """
     name, prop = "montecarlo", "exact drift vs Monte Carlo"
     t = scenario.transport
     delayed = t.kind == "trip" or bool((t.delays > 0).any())
@@ -84,11 +128,16 @@ def montecarlo_check(
             prop,
             NOT_APPLICABLE,
             "transport delay without a matching compensator: no exact drift of the propositions",
+            kind=SELF_CHECK,
         )
     sim = simulator if simulator is not None else _default_simulator()
     if sim is None:
         return CheckResult(
-            name, prop, NOT_APPLICABLE, "the vehicle-level simulator is not installed"
+            name,
+            prop,
+            NOT_APPLICABLE,
+            "the vehicle-level simulator is not installed",
+            kind=SELF_CHECK,
         )
     if label is None:
         mod = getattr(sim, "__module__", "") or ""
@@ -98,14 +147,45 @@ def montecarlo_check(
             else (f"{mod}.{getattr(sim, '__name__', 'simulator')}")
         )
     f = scenario.factory
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(9,)))
-    # States with moderate imbalances, so that the actuators fire with intermediate probability.
-    # Keep states where some actuator fires: elsewhere the step is deterministic and says
-    # nothing about the sampling.
-    pool = random_levels(50 * states, f.n_buffers, rng)
-    firing = (np.abs(design.controllers.guidance(-(f.B.T @ pool.T).T)) > 0.05).any(axis=1)
-    X = pool[firing][:states] if firing.sum() >= states else pool[:states]
-    sysm = augmented_system(design) if delayed else None
+    ss = np.random.SeedSequence(seed, spawn_key=(9,))
+    rng = np.random.default_rng(ss.spawn(1)[0])
+    sim_seeds = [int(c.generate_state(1)[0]) for c in ss.spawn(states)]
+    ctl = design.controllers
+    if delayed:
+        sysm = augmented_system(design)
+        d_max = int(design.nominal_delay.max())
+        F, H, P = sysm.A_bar, sysm.H, sysm.Omega
+
+        def start(X):  # (B, 2N) levels -> centred augmented states, nothing in transit
+            return sysm.augment(X, np.zeros((X.shape[0], d_max, f.n_buffers)), center="mean")
+
+        def guidance(S):
+            y = (sysm.C_bar @ S.T).T
+            return ctl.guidance(-(f.B.T @ y.T).T)
+    else:
+        sysm, d_max = None, 0
+        F, H, P = f.A, f.B, sp.identity(f.n_buffers, format="csr")
+
+        def start(X):
+            return X - X.mean(axis=1, keepdims=True)
+
+        def guidance(S):  # y_c = -B^T x does not see the centre
+            return ctl.guidance(-(f.B.T @ S.T).T)
+
+    # The pool, and for each state the exact moments of the one-step change under (8).
+    pool = random_levels(POOL_PER_STATE * states, f.n_buffers, rng)
+    S_pool = start(pool)
+    mu_pool = guidance(S_pool)
+    _, var_pool, bound_pool = step_moments(F, H, P, S_pool, mu_pool)
+    hph = np.asarray((sp.csr_matrix(H).T @ sp.csr_matrix(P) @ sp.csr_matrix(H)).diagonal())
+    omitted = 0.5 * (np.abs(mu_pool) - mu_pool**2) @ hph  # what E[u_a^2] = u_c^2 would drop
+    level = alpha / states
+    score = omitted / (bernstein_halfwidth(replicates, var_pool, bound_pool, level) + 1e-12)
+    firing = ((np.abs(mu_pool) > 0) & (np.abs(mu_pool) < 1)).any(axis=1)
+    pick = _choose(score, firing, states, rng)
+    X, S0 = pool[pick], S_pool[pick]
+    _, var, bound = step_moments(F, H, P, S0, mu_pool[pick])
+
     kwargs = {}
     params = inspect.signature(sim).parameters
     if "mode" in params:
@@ -116,79 +196,98 @@ def montecarlo_check(
     for k, x in enumerate(X):
         fac = f.with_levels(x[0::2], x[1::2])
         sc = dataclasses.replace(scenario, factory=fac, flows=(), disturbances=(), steps=1)
-        res = sim(sc, replicates, seed=seed + k, steps=1, **kwargs)
+        res = sim(sc, replicates, seed=sim_seeds[k], steps=1, **kwargs)
         lv = np.asarray(res.levels)
         c = float(x.mean())
+        s0 = S0[k]
+        v0 = float(0.5 * s0 @ (P @ s0))
         if not delayed:
-            exact = float(drift_no_delay(design, x[None], center=c)[0])
-            v0 = 0.5 * float(((x - c) ** 2).sum())
-            v1 = 0.5 * ((lv[:, 1, :] - c) ** 2).sum(axis=1)
+            s1 = lv[:, 1, :] - c
         else:
             assert sysm is not None
-            d_max = int(design.nominal_delay.max())
-            xbar0 = sysm.augment(x[None], np.zeros((1, d_max, f.n_buffers)), center=c)
-            exact = float(drift_compensated(design, xbar0, sysm)[0])
             u = (f.B @ _u_a(res, replicates, f.n_routes).T).T  # (R, 2N): u(0) per PP
             hist = np.zeros((replicates, d_max, f.n_buffers))
             hist[:, -1, :] = u
-            xbar1 = sysm.augment(lv[:, 1, :], hist, center=c)
-            v0 = float(0.5 * xbar0[0] @ (sysm.Omega @ xbar0[0]))
-            v1 = 0.5 * np.einsum("bi,bi->b", xbar1, (sysm.Omega @ xbar1.T).T)
-        sample = v1 - v0
-        se = float(sample.std(ddof=1) / np.sqrt(replicates))
-        z = (
-            (float(sample.mean()) - exact) / se
-            if se > 0
-            else (0.0 if sample.mean() == exact else np.inf)
+            s1 = sysm.augment(lv[:, 1, :], hist, center=c)
+        sample = 0.5 * np.einsum("bi,bi->b", s1, np.asarray(P @ s1.T).T) - v0
+        exact = float(drift_formula(F, H, P, s0[None], mu_pool[pick][k][None])[0])
+        tol = ROUND_TOL * (1.0 + abs(v0))
+        half = float(bernstein_halfwidth(replicates, var[k], bound[k], level)) + tol
+        est = float(sample.mean())
+        outside = int(
+            ((sample < exact - bound[k] - tol) | (sample > exact + bound[k] + tol)).sum()
         )
         rows.append(
-            {"state": k, "exact": exact, "estimate": float(sample.mean()), "se": se, "z": z}
+            {
+                "state": k,
+                "exact": exact,
+                "estimate": est,
+                "difference": est - exact,
+                "halfwidth": half,
+                "variance": float(var[k]),
+                "bound": float(bound[k]),
+                "outside_range": outside,
+                "omitted_variance_term": float(omitted[pick][k]),
+            }
         )
     table = pd.DataFrame(rows)
-    z_crit = float(stats.norm.isf(MC_ALPHA / (2 * states)))
-    z_max = float(table["z"].abs().max())
+    excess = table["difference"].abs() - table["halfwidth"]
+    fails = (excess > 0) | (table["outside_range"] > 0)
+    margin = float(-excess.max())
     cert = {
         "states": states,
         "replicates": replicates,
-        "z_critical": z_crit,
-        "alpha": MC_ALPHA,
-        "max_abs_z": z_max,
+        "test": "Bernstein bound with the model's exact variance and range, Bonferroni over "
+        "states, plus rounding tolerance",
+        "alpha": alpha,
+        "level_per_state": level,
+        "round_tol": ROUND_TOL,
+        "max_excess": float(excess.max()),
         "simulator": label,
         "storage": "Prop. 9 V" if delayed else "V = 0.5 x~^T x~",
     }
-    if z_max <= z_crit:
+    if not fails.any():
         return CheckResult(
             name,
             prop,
             HOLDS,
             f"{label}: {states} states x {replicates} replicates agree with the exact drift "
-            f"(max |z| {z_max:.2f} <= {z_crit:.2f})",
-            z_crit - z_max,
-            "(z)",
+            f"(largest |estimate - exact| minus its Bernstein half-width: {excess.max():.3g} "
+            f"<= 0, alpha {alpha:.2g})",
+            margin,
+            "(units of material)^2",
             cert,
             None,
             table,
+            kind=SELF_CHECK,
         )
-    k = int(table["z"].abs().idxmax())
+    k = int(np.argmax(np.where(fails, excess + 1e300 * (table["outside_range"] > 0), -np.inf)))
     state = {
-        "z": float(table.z[k]),
         "exact": float(table.exact[k]),
         "estimate": float(table.estimate[k]),
+        "halfwidth": float(table.halfwidth[k]),
+        "outside_range": int(table.outside_range[k]),
         **{
             f"{b}{f.pp_label(i)}": float(X[k, 2 * i + j])
             for i in range(f.n_pp)
             for j, b in enumerate("IO")
         },
     }
+    why = (
+        f"{table.outside_range[k]} draws outside the range the model allows"
+        if table.outside_range[k]
+        else f"|difference| {abs(table.difference[k]):.3g} > half-width {table.halfwidth[k]:.3g}"
+    )
     return CheckResult(
         name,
         prop,
         VIOLATED,
-        f"{label}: Monte Carlo drift {table.estimate[k]:.4g} +- {1.96 * table.se[k]:.2g} vs exact "
-        f"{table.exact[k]:.4g} (|z| {abs(table.z[k]):.1f} > {z_crit:.2f})",
-        z_crit - z_max,
-        "(z)",
+        f"{label}: Monte Carlo drift {table.estimate[k]:.4g} vs exact {table.exact[k]:.4g} "
+        f"({why}, alpha {alpha:.2g})",
+        margin,
+        "(units of material)^2",
         cert,
         state,
         table,
+        kind=SELF_CHECK,
     )

@@ -9,8 +9,12 @@ import numpy as np
 import pandas as pd
 
 __all__ = [
+    "EXTRA",
     "HOLDS",
+    "KINDS",
     "NOT_APPLICABLE",
+    "PROPOSITION",
+    "SELF_CHECK",
     "STABILITY_PREFIXES",
     "VERDICTS",
     "VIOLATED",
@@ -23,6 +27,17 @@ VIOLATED = "violated"
 #: A check whose hypotheses the design does not meet; it is never counted as passed.
 NOT_APPLICABLE = "not applicable"
 VERDICTS = (HOLDS, VIOLATED, NOT_APPLICABLE)
+
+#: A check of one of the paper's propositions on this design: it can fail on a legitimate design.
+PROPOSITION = "proposition"
+#: An implementation self-check: the code against the paper's formulas (the KYP test at its own
+#: gamma_m, Prop. 8's certificate at its optimum, OSP at the controller's own dead zone, the
+#: actuator and the simulator against the model). On a correct implementation it cannot fail,
+#: so it is never counted among the propositions that hold; a failure is a defect of swarmsim.
+SELF_CHECK = "self-check"
+#: An extra robustness check beyond the propositions (sets the exit status only when strict).
+EXTRA = "extra"
+KINDS = (PROPOSITION, SELF_CHECK, EXTRA)
 
 
 def _plain(obj: Any) -> Any:
@@ -63,11 +78,15 @@ class CheckResult:
         When violated, the state (or input) where the bound fails, with labels.
     details:
         Optional per-item table (per route, per PP, per state).
-    extra:
-        False for a check of one of the paper's propositions (its verdict sets the exit status);
-        True for an extra robustness check beyond the propositions (e.g. Prop. 9's storage
-        function on the true plant when the nominal delay differs from the true one), which
-        sets the exit status only in strict mode.
+    kind:
+        ``proposition`` (a check of one of the paper's propositions; its verdict sets the exit
+        status), ``self-check`` (an implementation self-check that cannot fail on a correct
+        implementation; a failure sets the exit status too, as the verdict cannot be trusted
+        then) or ``extra`` (a robustness check beyond the propositions, e.g. Prop. 9's storage
+        function on the true plant when the nominal delay differs from the true one, which sets
+        the exit status only in strict mode).
+    margin_tol:
+        A margin within ``margin_tol`` of 0 is 0 to rounding (reported so, not as a sign).
     """
 
     name: str
@@ -79,16 +98,29 @@ class CheckResult:
     certificate: dict[str, Any] = field(default_factory=dict)
     violating_state: dict[str, Any] | None = None
     details: pd.DataFrame | None = None
-    extra: bool = False
+    kind: str = PROPOSITION
+    margin_tol: float = 0.0
 
     @property
-    def kind(self) -> str:
-        """``"proposition"`` or ``"extra"`` (a robustness check that is not a proposition)."""
-        return "extra" if self.extra else "proposition"
+    def extra(self) -> bool:
+        """True for an extra robustness check (not a proposition of the paper)."""
+        return self.kind == EXTRA
+
+    @property
+    def self_check(self) -> bool:
+        """True for an implementation self-check."""
+        return self.kind == SELF_CHECK
+
+    @property
+    def margin_is_zero(self) -> bool:
+        """True when the margin is 0 to rounding (``|margin| <= margin_tol``)."""
+        return self.margin is not None and abs(self.margin) <= self.margin_tol
 
     def __post_init__(self) -> None:
         if self.verdict not in VERDICTS:
             raise ValueError(f"verdict = {self.verdict!r}: allowed are {', '.join(VERDICTS)}")
+        if self.kind not in KINDS:
+            raise ValueError(f"kind = {self.kind!r}: allowed are {', '.join(KINDS)}")
 
     @property
     def holds(self) -> bool:
@@ -111,6 +143,7 @@ class CheckResult:
                 "verdict": self.verdict,
                 "margin": self.margin,
                 "margin_unit": self.margin_unit,
+                "margin_zero_to_rounding": self.margin_is_zero,
                 "reason": self.reason,
                 "certificate": self.certificate,
                 "violating_state": self.violating_state,
@@ -125,11 +158,14 @@ class CheckResult:
 
     def line(self) -> str:
         """One human-readable line."""
-        m = (
-            ""
-            if self.margin is None
-            else f"  margin {self.margin:+.4g} {self.margin_unit}".rstrip()
-        )
+        if self.margin is None:
+            m = ""
+        elif self.margin == 0:
+            m = f"  margin 0 {self.margin_unit}".rstrip()
+        elif self.margin_is_zero:
+            m = f"  margin 0 to rounding ({self.margin:.1g}) {self.margin_unit}".rstrip()
+        else:
+            m = f"  margin {self.margin:+.4g} {self.margin_unit}".rstrip()
         return (
             f"[{self.verdict:^14}] {self.proposition:<28} {self.name:<22}{m}\n{'':17}{self.reason}"
         )
@@ -138,20 +174,31 @@ class CheckResult:
 #: Drift checks whose holding certifies stability (Props. 6/7 without delay, 9 with compensators).
 STABILITY_PREFIXES = ("prop6.", "prop7.", "prop9.")
 
+_SECTIONS = {
+    PROPOSITION: "Proposition checks (the paper's Props. 5-9 on this design; they set the exit "
+    "status)",
+    SELF_CHECK: "Implementation self-checks (swarmsim against the paper's formulas; they cannot "
+    "fail on a correct implementation, so they are not counted among the propositions; one "
+    "that fails makes the check fail)",
+}
+
 
 @dataclass(frozen=True, eq=False)
 class CheckReport:
     """All checks of one scenario.
 
-    The proposition checks decide the exit status: 0 when every one that applies holds, 1 when
-    any is violated. Extra robustness checks (``CheckResult.extra``) are reported beside them and
-    count towards the exit status only when ``strict`` is set.
+    Exit status: 1 when a proposition check is violated or an implementation self-check fails
+    (then the verdict cannot be trusted), else 0. Extra robustness checks
+    (``CheckResult.extra``) are reported beside them and count towards the exit status only
+    when ``strict`` is set. ``alpha`` is the family-wise false-alarm rate of the report's
+    sampled checks (Bonferroni: their shares add up to it).
     """
 
     scenario: str
     results: tuple[CheckResult, ...]
     design: dict[str, Any] = field(default_factory=dict)
     strict: bool = False
+    alpha: float | None = None
 
     def __getitem__(self, name: str) -> CheckResult:
         for r in self.results:
@@ -159,31 +206,45 @@ class CheckReport:
                 return r
         raise KeyError(f"no check named {name!r}; checks are {[r.name for r in self.results]}")
 
+    def _of(self, kind: str) -> list[CheckResult]:
+        return [r for r in self.results if r.kind == kind]
+
     @property
     def propositions(self) -> list[CheckResult]:
         """The checks of the paper's propositions."""
-        return [r for r in self.results if not r.extra]
+        return self._of(PROPOSITION)
+
+    @property
+    def self_checks(self) -> list[CheckResult]:
+        """The implementation self-checks (never counted among the propositions)."""
+        return self._of(SELF_CHECK)
 
     @property
     def extras(self) -> list[CheckResult]:
         """The extra robustness checks (not propositions of the paper)."""
-        return [r for r in self.results if r.extra]
+        return self._of(EXTRA)
 
     @property
     def violated(self) -> list[CheckResult]:
-        """Violated proposition checks (and, in strict mode, violated extra checks)."""
+        """The violated checks that set the exit status: propositions, self-checks and, in
+        strict mode, extra checks."""
         return [r for r in self.results if r.violated and (self.strict or not r.extra)]
 
     @property
     def exit_status(self) -> int:
-        """0 when every proposition check that applies holds, 1 when any is violated (strict
-        mode: or an extra robustness check is violated)."""
+        """1 when a proposition check is violated, a self-check fails, or (strict mode) an extra
+        check is violated; else 0."""
         return 1 if self.violated else 0
 
     @property
     def verdict(self) -> str:
-        """Verdict of the proposition checks (not of the extra ones)."""
+        """Verdict of the proposition checks (not of the self-checks or the extra ones)."""
         return _verdict_of(self.propositions)
+
+    @property
+    def self_check_verdict(self) -> str:
+        """Verdict of the implementation self-checks."""
+        return _verdict_of(self.self_checks)
 
     @property
     def extra_verdict(self) -> str:
@@ -191,10 +252,17 @@ class CheckReport:
         return _verdict_of(self.extras)
 
     @property
+    def on_boundary(self) -> bool:
+        """True when the design meets (47) with margin 0 to rounding (e.g. ``delta = "min"``)."""
+        return any(
+            r.name == "network" and r.holds and r.margin_is_zero for r in self.propositions
+        )
+
+    @property
     def certified_by(self) -> list[str]:
         """The stability propositions (6, 7, 9) whose drift checks apply and all hold; empty
-        when no proposition check is violated but none certifies stability either."""
-        if self.verdict == VIOLATED:
+        when a proposition is violated or a self-check fails, or when none certifies."""
+        if self.verdict == VIOLATED or self.self_check_verdict == VIOLATED:
             return []
         out = {}
         for r in self.propositions:
@@ -222,45 +290,80 @@ class CheckReport:
         return _plain(
             {
                 "scenario": self.scenario,
+                "headline": self.headline(),
                 "verdict": self.verdict,
+                "self_check_verdict": self.self_check_verdict,
                 "extra_verdict": self.extra_verdict,
                 "certified_by": self.certified_by,
+                "on_boundary": self.on_boundary,
                 "strict": self.strict,
                 "exit_status": self.exit_status,
+                "alpha": self.alpha,
                 "design": self.design,
-                "checks": [r.to_dict() for r in self.results],
+                "propositions": [r.to_dict() for r in self.propositions],
+                "self_checks": [r.to_dict() for r in self.self_checks],
+                "extra_checks": [r.to_dict() for r in self.extras],
             }
         )
 
-    def counts(self, extra: bool = False) -> dict[str, int]:
-        """How many proposition checks (``extra``: extra checks) hold, are violated, do not apply."""
-        rs = self.extras if extra else self.propositions
+    def counts(self, extra: bool = False, kind: str | None = None) -> dict[str, int]:
+        """How many checks of ``kind`` (default: propositions; ``extra=True``: extra checks)
+        hold, are violated, do not apply."""
+        rs = self._of(kind or (EXTRA if extra else PROPOSITION))
         return {v: sum(r.verdict == v for r in rs) for v in VERDICTS}
 
-    def _headline(self) -> str:
+    def headline(self) -> str:
+        """The report's first lines: the verdicts, why, and the exit status really returned."""
         c = self.counts()
-        head = (
+        lines = [
             f"scenario {self.scenario}: propositions: {self.verdict} ({c[HOLDS]} hold, "
-            f"{c[VIOLATED]} violated, {c[NOT_APPLICABLE]} not applicable: never counted as passed)"
-        )
-        if self.verdict == VIOLATED:
-            tail = "the design does not meet a proposition: exit status 1"
-        elif self.certified_by:
-            tail = f"stability certified by {', '.join(self.certified_by)}: exit status 0"
-        else:
-            tail = (
-                "no applicable proposition is violated, but no stability proposition (6, 7, 9) "
-                "applies: the design is not certified (exit status 0)"
+            f"{c[VIOLATED]} violated, {c[NOT_APPLICABLE]} not applicable: never counted as "
+            "passed)"
+        ]
+        if self.self_checks:
+            s = self.counts(kind=SELF_CHECK)
+            lines.append(
+                f"implementation self-checks: {s[HOLDS]} pass, {s[VIOLATED]} fail"
+                + (f", {s[NOT_APPLICABLE]} not applicable" if s[NOT_APPLICABLE] else "")
+                + " (not counted among the propositions)"
             )
-        return f"{head}\n{tail}"
+        why = []
+        if self.verdict == VIOLATED:
+            names = ", ".join(r.name for r in self.propositions if r.violated)
+            why.append(f"the design does not meet a proposition ({names})")
+        bad_self = [r.name for r in self.self_checks if r.violated]
+        if bad_self:
+            why.append(
+                f"implementation self-check failed ({', '.join(bad_self)}): swarmsim disagrees "
+                "with the paper's formulas, so its verdict cannot be trusted"
+            )
+        bad_extra = [r.name for r in self.extras if r.violated]
+        if bad_extra and self.strict:
+            why.append(f"strict mode: extra robustness check violated ({', '.join(bad_extra)})")
+        if not why:
+            if self.certified_by:
+                why.append(f"stability certified by {', '.join(self.certified_by)}")
+            else:
+                why.append(
+                    "no applicable proposition is violated, but no stability proposition "
+                    "(6, 7, 9) applies: the design is not certified"
+                )
+            if bad_extra:
+                why.append(
+                    f"extra robustness check violated ({', '.join(bad_extra)}), which does not "
+                    "change the exit status without --strict"
+                )
+        if self.on_boundary and self.verdict != VIOLATED:
+            why.append("the design is on the boundary of (47) (margin 0 to rounding)")
+        lines.append(f"{'; '.join(why)}: exit status {self.exit_status}")
+        return "\n".join(lines)
 
     def text(self) -> str:
-        lines = [
-            self._headline(),
-            "",
-            "Proposition checks (the paper's Props. 4-9; they set the exit status):",
-        ]
-        lines += [r.line() for r in self.propositions]
+        lines = [self.headline()]
+        for kind in (PROPOSITION, SELF_CHECK):
+            rs = self._of(kind)
+            if rs:
+                lines += ["", f"{_SECTIONS[kind]}:", *(r.line() for r in rs)]
         if self.extras:
             c = self.counts(extra=True)
             rule = (
@@ -274,9 +377,16 @@ class CheckReport:
                 f"{self.extra_verdict} ({c[HOLDS]} hold, {c[VIOLATED]} violated)",
             ]
             lines += [r.line() for r in self.extras]
+        if self.alpha is not None:
+            lines += [
+                "",
+                f"Sampled checks: family-wise false-alarm rate <= {self.alpha:.2g} (Bonferroni "
+                "over the sampled checks and their points; exact binomial tests and Bernstein "
+                "bounds, see docs/checks.md)",
+            ]
         for r in self.results:
             if r.violated and r.violating_state:
-                tag = " [extra]" if r.extra else ""
+                tag = {EXTRA: " [extra]", SELF_CHECK: " [self-check]"}.get(r.kind, "")
                 lines.append(f"violating state for {r.name}{tag}: {_short(r.violating_state)}")
         return "\n".join(lines)
 

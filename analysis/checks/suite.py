@@ -16,7 +16,10 @@ from swarmsim.analysis.checks.result import CheckReport
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import design as run_design
 
-__all__ = ["run_checks"]
+__all__ = ["ALPHA", "run_checks"]
+
+#: Default family-wise false-alarm rate of one report's sampled checks.
+ALPHA = 1e-3
 
 
 def run_checks(
@@ -29,14 +32,27 @@ def run_checks(
     mc_replicates: int = MC_REPLICATES,
     simulator: Simulator | None = None,
     strict: bool = False,
+    alpha: float = ALPHA,
 ) -> CheckReport:
     """Run every check on ``scenario``'s design: OSP (46), the network condition (47), the local
     certificates (Procedure 1 KYP, Prop. 8), the drift of Props. 6/7/9 at visited, random and
     adversarial states, and the exact drift against the vehicle level's Monte Carlo estimate;
-    plus the extra robustness checks, which set the report's exit status only when ``strict``."""
+    plus the extra robustness checks, which set the report's exit status only when ``strict``.
+
+    The sampled checks (the actuator part of OSP, the Monte Carlo comparison) share ``alpha``
+    evenly (Bonferroni), so the report's family-wise false-alarm rate is at most ``alpha``; every
+    other check is exact, with a stated rounding tolerance."""
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha = {alpha!r}: must lie in (0, 1)")
     dsg = run_design(scenario.factory, scenario.control, scenario.transport.delays)
+    share = alpha / (2 if montecarlo else 1)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(46,)))
-    results = [osp_check(dsg, rng=rng), network_check(dsg), local_check(dsg), prop8_check(dsg)]
+    results = [
+        network_check(dsg),
+        osp_check(dsg, rng=rng, alpha=share),
+        local_check(dsg),
+        prop8_check(dsg),
+    ]
     results += drift_checks(
         scenario,
         dsg,
@@ -47,7 +63,12 @@ def run_checks(
     if montecarlo:
         results.append(
             montecarlo_check(
-                scenario, dsg, simulator=simulator, replicates=mc_replicates, seed=seed
+                scenario,
+                dsg,
+                simulator=simulator,
+                replicates=mc_replicates,
+                seed=seed,
+                alpha=share,
             )
         )
-    return CheckReport(scenario.name, tuple(results), dsg.to_dict(), strict=strict)
+    return CheckReport(scenario.name, tuple(results), dsg.to_dict(), strict=strict, alpha=alpha)

@@ -1,8 +1,11 @@
 """``swarmsim check``: the proposition checks of a scenario's design (analysis.checks).
 
-Exit status: 0 when every proposition check that applies holds, 1 when any is violated, 2 for a
-usage or scenario error. Checks that do not apply are listed with the reason and never count as
-passed. Extra robustness checks (not propositions of the paper, e.g. Prop. 9's storage function
+Exit status: 0 when every proposition check that applies holds, 1 when any is violated or an
+implementation self-check fails, 2 for a usage or scenario error. Checks that do not apply are
+listed with the reason and never count as passed. Implementation self-checks (the KYP test at its
+own gamma_m, Prop. 8's certificate, OSP at the controller's own dead zone, the sampled actuator
+and the Monte Carlo comparison) are listed in their own section, never counted among the
+propositions that hold. Extra robustness checks (not propositions of the paper, e.g. Prop. 9's storage function
 on the true plant when the nominal delay differs from the true one) are listed in their own
 section and set the exit status only with ``--strict``.
 """
@@ -26,9 +29,12 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Check OSP (46), the network condition (47), the local certificates (Procedure 1, "
             "Prop. 8), the drift of Props. 6/7/9 at visited, random and adversarial states, and "
             "the exact drift against a Monte Carlo estimate of the vehicle level. Exit status 0 "
-            "when every applicable proposition check holds, 1 when any is violated, 2 on a usage "
-            "or scenario error. Checks that do not apply are listed as not applicable, never as "
-            "passed. Extra robustness checks (not propositions of the paper) are listed "
+            "when every applicable proposition check holds, 1 when any is violated or an "
+            "implementation self-check fails, 2 on a usage or scenario error. Checks that do not "
+            "apply are listed as not applicable, never as passed; implementation self-checks "
+            "(which cannot fail on a correct implementation) have their own section. The sampled "
+            "checks use exact binomial tests and Bernstein bounds at a family-wise false-alarm "
+            "rate --alpha. Extra robustness checks (not propositions of the paper) are listed "
             "separately and change the exit status only with --strict."
         ),
     )
@@ -50,6 +56,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="random states per drift check (default 10000)",
     )
     p.add_argument(
+        "--adversarial-starts",
+        type=int,
+        default=8,
+        metavar="S",
+        help="starts of the adversarial drift search per drift check (default 8)",
+    )
+    p.add_argument(
+        "--alpha",
+        type=float,
+        default=1e-3,
+        help="family-wise false-alarm rate of the sampled checks (default 0.001; Bonferroni)",
+    )
+    p.add_argument(
         "--mc-replicates",
         type=int,
         default=1000,
@@ -69,6 +88,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.random_states < 1:
         raise SwarmsimError(f"--random-states = {args.random_states}: must be >= 1")
+    if args.adversarial_starts < 1:
+        raise SwarmsimError(f"--adversarial-starts = {args.adversarial_starts}: must be >= 1")
+    if not 0.0 < args.alpha < 1.0:
+        raise SwarmsimError(f"--alpha = {args.alpha}: must lie strictly between 0 and 1")
     if args.mc_replicates < 2:
         raise SwarmsimError(f"--mc-replicates = {args.mc_replicates}: must be >= 2")
     scenario = load(args.scenario)
@@ -76,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
         scenario,
         seed=args.seed,
         random_states=args.random_states,
+        adversarial_starts=args.adversarial_starts,
+        alpha=args.alpha,
         montecarlo=not args.no_montecarlo,
         mc_replicates=args.mc_replicates,
         strict=args.strict,
