@@ -48,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
     rows: list[dict] = []
     t0 = time.perf_counter()
     for suite in args.suite:
-        mod = importlib.import_module(f"swarmsim.{suite}.bench")
+        home = f"swarmsim.bench.{suite}" if suite == "recording" else f"swarmsim.{suite}.bench"
+        mod = importlib.import_module(home)
         for row in mod.run_benchmarks(quick=args.quick):
             row = {"suite": suite, **row}
             rows.append(row)

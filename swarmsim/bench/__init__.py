@@ -1,0 +1,2 @@
+"""Benchmarks of swarmsim (``swarmsim bench``): one module per suite, each with
+``run_benchmarks(quick) -> list[dict]``."""
