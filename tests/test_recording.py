@@ -124,6 +124,26 @@ def off_route(points: np.ndarray, factory: Factory, extra_segments=()) -> np.nda
 
 
 # ---------------------------------------------------------------------- vehicle level
+def trip_segments(trips: pd.DataFrame, factory: Factory, steps: int) -> pd.DataFrame:
+    """``segments.parquet`` rows of the vehicles of ``trips``: each trip that arrives is a
+    segment at constant speed from its origin PP to its destination PP; before its first
+    trip a vehicle waits, idle, at that trip's origin, and between and after its trips at
+    the PP where the last one ended (until ``steps``)."""
+    xy, rows = factory.positions, []
+    ran = trips[(trips["kind"] != "lost") & trips["arrive"].notna()]
+    for v, f in ran.sort_values("depart").groupby("vehicle"):
+        t, here = 0.0, int(f["origin"].iloc[0]) - 1
+        for trip in f.itertuples():
+            o, d = int(trip.origin) - 1, int(trip.destination) - 1
+            rows.append((v, t, trip.depart, "idle", 0, *xy[here], *xy[o]))
+            rows.append((v, trip.depart, trip.arrive, trip.kind, trip.route, *xy[o], *xy[d]))
+            t, here = trip.arrive, d
+        rows.append((v, t, float(steps), "idle", 0, *xy[here], *xy[here]))
+    return pd.DataFrame(
+        rows, columns=["vehicle", "t0", "t1", "state", "route", "ax", "ay", "bx", "by"]
+    )
+
+
 @pytest.fixture
 def vehicle_rrd(tmp_path, cyc4, trips, routes_frame):
     path = tmp_path / "veh.rrd"
@@ -133,6 +153,7 @@ def vehicle_rrd(tmp_path, cyc4, trips, routes_frame):
         levels=synthetic_levels(T, 8),
         steps=T,
         routes_frame=routes_frame,
+        segments_frame=trip_segments(trips, cyc4, T),
         trips_frame=trips,
         events_frame=EVENTS,
         samples_per_step=SPS,
@@ -262,52 +283,21 @@ def test_every_vehicle_position_on_its_route_or_at_a_pp(vehicle_rrd, cyc4):
 
 
 def test_on_route_check_fails_for_a_point_off_the_route(tmp_path, cyc4):
-    """The check above can fail: a positions frame with one sample 1 cm off its route."""
+    """The check above can fail: a vehicle whose segments pass 1 cm off its route."""
     p = cyc4.positions
     mid = (p[0] + p[1]) / 2
     normal = np.array([-(p[1] - p[0])[1], (p[1] - p[0])[0]]) / np.linalg.norm(p[1] - p[0])
+    off = mid + 0.01 * normal
     frame = pd.DataFrame(
-        {
-            "time": [0.0, 1.0, 2.0],
-            "vehicle": 1,
-            "x": [p[0][0], mid[0] + 0.01 * normal[0], p[1][0]],
-            "y": [p[0][1], mid[1] + 0.01 * normal[1], p[1][1]],
-            "state": ["loaded", "loaded", "idle"],
-            "route": [1, 1, 0],
-        }
+        [(1, 0.0, 1.0, "loaded", 1, *p[0], *off), (1, 1.0, 2.0, "loaded", 1, *off, *p[1])],
+        columns=["vehicle", "t0", "t1", "state", "route", "ax", "ay", "bx", "by"],
     )
     path = tmp_path / "off.rrd"
-    record_run(path, factory=cyc4, levels=synthetic_levels(2, 8), steps=2, positions_frame=frame)
+    record_run(path, factory=cyc4, levels=synthetic_levels(2, 8), steps=2, segments_frame=frame)
     xy, *_ = vehicle_positions(path)
     d = off_route(xy.reshape(-1, 2), cyc4)
     assert d.max() > ON_ROUTE_TOL_M
     assert d.max() == pytest.approx(0.01, rel=1e-3)
-
-
-def test_positions_frame_is_interpolated_on_the_route(tmp_path, cyc4):
-    """Samples once per step are resampled at 4 per step: linear between two samples on the
-    same route, held when the route or state changes."""
-    p = cyc4.positions
-    frame = pd.DataFrame(
-        {
-            "time": [0.0, 1.0, 2.0, 0.0, 1.0, 2.0],
-            "vehicle": [5, 5, 5, 9, 9, 9],
-            "x": [p[0][0], p[1][0], p[1][0], p[2][0], p[2][0], p[2][0]],
-            "y": [p[0][1], p[1][1], p[1][1], p[2][1], p[2][1], p[2][1]],
-            "state": ["loaded", "loaded", "idle", "broken", "broken", "broken"],
-            "route": [1, 1, 0, 0, 0, 0],
-        }
-    )
-    path = tmp_path / "pos.rrd"
-    record_run(path, factory=cyc4, levels=synthetic_levels(2, 8), steps=2, positions_frame=frame)
-    xy, cls, _, _ = vehicle_positions(path)
-    assert xy.shape == (9, 2, 2)
-    np.testing.assert_allclose(xy[1, 0], p[0] + 0.25 * (p[1] - p[0]), atol=1e-5)
-    np.testing.assert_allclose(xy[6, 0], p[1], atol=1e-5)  # held at PP 2 after arriving
-    # the state is the last sample's: loaded until the idle sample at 2
-    assert cls[6, 0] == 1 and cls[8, 0] == 0
-    assert (cls[:, 1] == 4).all()  # vehicle 9 broken throughout
-    np.testing.assert_allclose(xy[:, 1], np.broadcast_to(p[2], (9, 2)), atol=1e-5)
 
 
 def test_events_present(vehicle_rrd):
@@ -433,7 +423,6 @@ def test_fresh_recording_id_and_stored_blueprint(tmp_path, cyc4):
         ({"levels": np.full((T + 1, 8), np.nan)}, "levels[0, 0]"),
         ({"steps": 0}, "steps"),
         ({"samples_per_step": 0}, "samples_per_step"),
-        ({"storage": np.zeros(3)}, "storage.shape"),
         (
             {"routes_frame": pd.DataFrame({"step": [0], "route": [9], "u_c": [0.0], "u_a": [0.0]})},
             "route",
@@ -449,15 +438,9 @@ def test_fresh_recording_id_and_stored_blueprint(tmp_path, cyc4):
         ),
         (
             {
-                "positions_frame": pd.DataFrame(
-                    {
-                        "time": [0.0],
-                        "vehicle": [1],
-                        "x": [0.0],
-                        "y": [0.0],
-                        "state": ["parked"],
-                        "route": [0],
-                    }
+                "segments_frame": pd.DataFrame(
+                    [(1, 0.0, float(T), "parked", 0, 0.0, 0.0, 0.0, 0.0)],
+                    columns=["vehicle", "t0", "t1", "state", "route", "ax", "ay", "bx", "by"],
                 )
             },
             "state",
@@ -484,43 +467,11 @@ def test_bad_input_names_the_key(tmp_path, cyc4, routes_frame, kwargs, key):
     assert not (tmp_path / "bad.rrd").exists()
 
 
-def test_grid_fast_path_equals_general_resampling(tmp_path, cyc4, trips):
-    """Positions sampled exactly at the ticks (the fast path) and the same rows shuffled
-    (the general resampling) give the same recording."""
-    from swarmsim.recording.synthetic import synthetic_positions
-
-    grid = synthetic_positions(cyc4, trips, T, SPS)
-    shuffled = grid.sample(frac=1.0, random_state=np.random.RandomState(0))
-    out = []
-    for name, frame in (("grid.rrd", grid), ("shuffled.rrd", shuffled)):
-        record_run(
-            tmp_path / name,
-            factory=cyc4,
-            levels=synthetic_levels(T, 8),
-            steps=T,
-            positions_frame=frame,
-        )
-        out.append(vehicle_positions(tmp_path / name))
-    np.testing.assert_array_equal(out[0][0], out[1][0])
-    np.testing.assert_array_equal(out[0][1], out[1][1])
-    # and both equal the recording made from the trips directly
-    record_run(
-        tmp_path / "trips.rrd",
-        factory=cyc4,
-        levels=synthetic_levels(T, 8),
-        steps=T,
-        trips_frame=trips,
-    )
-    from_trips = vehicle_positions(tmp_path / "trips.rrd")
-    np.testing.assert_array_equal(out[0][0], from_trips[0])
-    np.testing.assert_array_equal(out[0][1], from_trips[1])
-
-
 def test_batched_series_equal_per_entity_send_columns(tmp_path):
     """``send_scalar_series`` (one record batch for many entities) writes what one
     ``SeriesLines`` log and one ``send_columns`` per entity would: names, steps, sim_time
     and values, entity by entity."""
-    from swarmsim.recording.columns import send_scalar_series
+    from swarmsim.recording.record import send_scalar_series
 
     entities = ["/buffers/pp1/input", "/buffers/pp1/output", "/stability/V"]
     names = ["PP a input", "PP a output", "V"]
@@ -574,112 +525,6 @@ def test_batched_series_equal_per_entity_send_columns(tmp_path):
         send_scalar_series(rr.RecordingStream("x"), entities[:2], names, values, step, 1.0)
 
 
-# ---------------------------------------------------------------------- coarse positions + trips
-def coarse_frame(p, rows):
-    """positions.parquet rows ``(time, PP-or-point, state, route)`` of vehicle 1."""
-    return pd.DataFrame(
-        {
-            "time": [r[0] for r in rows],
-            "vehicle": 1,
-            "x": [r[1][0] for r in rows],
-            "y": [r[1][1] for r in rows],
-            "state": [r[2] for r in rows],
-            "route": [r[3] for r in rows],
-        }
-    )
-
-
-def one_trip(rows):
-    cols = ["vehicle", "route", "origin", "destination", "direction", "kind", "depart", "arrive"]
-    return pd.DataFrame(rows, columns=cols)
-
-
-def test_trips_fill_the_ticks_between_coarse_samples(tmp_path, cyc4):
-    """Vehicle 1 sampled once a step: idle at PP 1 at 0, loaded on route 1 at 1 and 2, idle
-    at PP 2 at 3; its trip departs at 0.5 and arrives at 2.5. With the trips, tau = 0.75 is
-    1/8 of the way and loaded, tau = 2.75 idle at PP 2; without them both are held."""
-    p = cyc4.positions
-    on = lambda f: p[0] + f * (p[1] - p[0])  # noqa: E731 - a point on route 1
-    frame = coarse_frame(
-        p,
-        [
-            (0.0, p[0], "idle", 0),
-            (1.0, on(0.25), "loaded", 1),
-            (2.0, on(0.75), "loaded", 1),
-            (3.0, p[1], "idle", 0),
-        ],
-    )
-    trips = one_trip([(1, 1, 1, 2, 1, "loaded", 0.5, 2.5)])
-    args = {"factory": cyc4, "levels": synthetic_levels(3, 8), "steps": 3, "positions_frame": frame}
-    record_run(tmp_path / "held.rrd", **args)
-    record_run(tmp_path / "filled.rrd", trips_frame=trips, **args)
-    held_xy, held_cls, tau, _ = vehicle_positions(tmp_path / "held.rrd")
-    xy, cls, _, _ = vehicle_positions(tmp_path / "filled.rrd")
-    k = {round(t * SPS): i for i, t in enumerate(tau)}
-    idle, loaded = 0, 1
-    np.testing.assert_allclose(xy[k[3], 0], on(1 / 8), atol=1e-5)
-    assert cls[k[3], 0] == loaded
-    np.testing.assert_allclose(xy[k[11], 0], p[1], atol=1e-5)
-    assert cls[k[11], 0] == idle
-    np.testing.assert_allclose(xy[k[6], 0], on(0.5), atol=1e-5)  # 1.5: on the trip, as before
-    # without the trips: waiting at PP 1 until the first sample on the route, late at PP 2
-    np.testing.assert_allclose(held_xy[k[3], 0], p[0], atol=1e-5)
-    assert held_cls[k[3], 0] == idle
-    np.testing.assert_allclose(held_xy[k[11], 0], on(0.75), atol=1e-5)
-    assert held_cls[k[11], 0] == loaded
-
-
-def test_trips_catch_a_turn_back_between_two_samples_on_one_route(tmp_path, cyc4):
-    """Loaded on route 1, half-way, at both samples 1 and 2, but a trip arrives at PP 2 at
-    1.5 and the next trip on route 1 takes the vehicle back from there (as a vehicle of a
-    case 2-3 run did): the samples alone would hold it still; the trips turn it at PP 2."""
-    p = cyc4.positions
-    on = lambda f: p[0] + f * (p[1] - p[0])  # noqa: E731
-    frame = coarse_frame(
-        p, [(1.0, on(0.5), "loaded", 1), (2.0, on(0.5), "loaded", 1), (3.0, p[0], "idle", 0)]
-    )
-    trips = one_trip([(1, 1, 1, 2, 1, "loaded", 0.5, 1.5), (1, 1, 2, 1, 1, "loaded", 1.5, 2.5)])
-    path = tmp_path / "turn.rrd"
-    record_run(
-        path,
-        factory=cyc4,
-        levels=synthetic_levels(3, 8),
-        steps=3,
-        positions_frame=frame,
-        trips_frame=trips,
-    )
-    xy, _, tau, _ = vehicle_positions(path)
-    k = {round(t * SPS): i for i, t in enumerate(tau)}
-    np.testing.assert_allclose(xy[k[6], 0], p[1], atol=1e-5)  # at PP 2 at 1.5, not mid-route
-    np.testing.assert_allclose(xy[k[5], 0], on(0.75), atol=1e-5)
-    np.testing.assert_allclose(xy[k[7], 0], on(0.75), atol=1e-5)
-
-
-def test_trips_that_contradict_the_samples_are_not_used(tmp_path, cyc4):
-    """A trip whose timing puts the vehicle elsewhere than a sample (here: lengthened by a
-    breakdown the samples show only as a slower advance) leaves the samples' own resampling."""
-    p = cyc4.positions
-    on = lambda f: p[0] + f * (p[1] - p[0])  # noqa: E731
-    frame = coarse_frame(
-        p, [(0.0, p[0], "idle", 0), (1.0, on(0.1), "loaded", 1), (2.0, on(0.2), "loaded", 1)]
-    )
-    trips = one_trip([(1, 1, 1, 2, 1, "loaded", 0.5, 2.5)])  # would be 1/4 and 3/4 of the way
-    path = tmp_path / "contra.rrd"
-    record_run(
-        path,
-        factory=cyc4,
-        levels=synthetic_levels(2, 8),
-        steps=2,
-        positions_frame=frame,
-        trips_frame=trips,
-    )
-    xy, cls, tau, _ = vehicle_positions(path)
-    k = {round(t * SPS): i for i, t in enumerate(tau)}
-    np.testing.assert_allclose(xy[k[3], 0], p[0], atol=1e-5)  # held, idle
-    assert cls[k[3], 0] == 0
-    np.testing.assert_allclose(xy[k[6], 0], on(0.15), atol=1e-5)  # interpolated samples
-
-
 def given_tracks(n_ticks: int, n_vehicles: int = 3, seed: int = 0):
     from swarmsim.recording.motion import VehicleTracks
 
@@ -692,8 +537,8 @@ def given_tracks(n_ticks: int, n_vehicles: int = 3, seed: int = 0):
 
 
 def test_vehicle_tracks_are_drawn_as_given(tmp_path, cyc4, trips):
-    """Tracks sampled at the ticks by the caller win over the trips (which still give the
-    lost dispatches to the event log)."""
+    """Tracks sampled at the ticks by the caller are drawn as given (the trips still give
+    the lost dispatches to the event log)."""
     tracks = given_tracks(T * SPS + 1)
     path = tmp_path / "tracks.rrd"
     args = {"factory": cyc4, "levels": synthetic_levels(T, 8), "steps": T}
@@ -743,8 +588,8 @@ def test_bad_vehicle_track_values_name_the_key(tmp_path, cyc4, field):
 
 
 def test_tracks_from_samples_maps_states_by_name():
+    from swarmsim.recording.floor import STATES
     from swarmsim.recording.motion import tracks_from_samples
-    from swarmsim.recording.palette import STATES
     from swarmsim.vehicles.positions import POSITION_STATES, PositionSamples
 
     codes = np.arange(len(POSITION_STATES))[None, :]

@@ -140,7 +140,7 @@ def test_vehicle_level_run_recorded(tmp_path, mode):
         levels=levels_from_trajectories(tabs["trajectories"], 0, "trajectories"),
         steps=60,
         routes_frame=tabs["routes"],
-        positions_frame=tabs["positions"],
+        segments_frame=tabs["segments"],
         trips_frame=tabs["trips"],
         events_frame=tabs["events"],
     )
@@ -209,12 +209,6 @@ def test_swarmsim_run_vehicle_level_with_rerun(tmp_path):
     assert np.abs(got[1::4] - got[::4][:-1]).max() > 0  # and moves in between
 
 
-#: Share of vehicle-ticks allowed more than 10 cm from the 4-per-step truth when a run's
-#: positions were sampled once a step (measured: 0.03% with the trips, 4% without them on
-#: this run; a breakdown the samples miss is the main remaining source).
-COARSE_OFF_SHARE = 0.005
-
-
 def test_swarmsim_rerun_draws_the_segments_exactly(tmp_path):
     """`swarmsim rerun DIR` samples the vehicles from segments.parquet: its recording is the
     one `swarmsim run --rerun` made, entity by entity, without reading positions.parquet."""
@@ -227,44 +221,6 @@ def test_swarmsim_rerun_draws_the_segments_exactly(tmp_path):
     a, b = recorded_content(tmp_path / "run.rrd"), recorded_content(tmp_path / "dir.rrd")
     assert a.keys() == b.keys() and ("/factory/floor/vehicles", False, "Points2D:positions") in a
     assert [k for k in a if not a[k].equals(b[k])] == []
-
-
-def test_swarmsim_rerun_of_positions_sampled_once_a_step(tmp_path):
-    """`swarmsim rerun DIR` on a vehicle-level directory without segments.parquet (written
-    before it existed) and with the default position interval (one step) records 4 samples
-    a step that follow the vehicles along their routes: compared with the same run sampled
-    at 4 per step, at most 0.5% of the vehicle-ticks are more than 10 cm off, where holding
-    the samples alone is off at 2%+."""
-    import dataclasses
-
-    from swarmsim.recording.motion import sample_ticks, tracks_from_positions
-    from swarmsim.vehicles import VehicleConfig, simulate_vehicles
-
-    steps, out, rrd = 100, tmp_path / "res", tmp_path / "coarse.rrd"
-    args = ["run", "paper/case-2-3", "--model", "vehicle", "--mode", "physical", "--fleet", "30"]
-    assert main([*args, "--steps", str(steps), "--out", str(out), "-q"]) == 0
-    coarse = pd.read_parquet(out / "positions.parquet")
-    assert np.unique(np.diff(np.unique(coarse["time"]))).tolist() == [1.0]
-    (out / "segments.parquet").unlink()
-    assert main(["rerun", str(out), "--out", str(rrd), "-q"]) == 0
-    pos = table(rrd, "/factory/floor/vehicles", "Points2D:positions")
-    got = np.array(pos.column("Points2D:positions").to_pylist(), dtype=float)
-    assert got.shape == (steps * 4 + 1, 30, 2)
-
-    sc = load_scenario(resolve_scenario("paper/case-2-3"))
-    cfg = VehicleConfig.from_table(
-        {"mode": "physical", "fleet": 30}, source="t", factory=sc.factory
-    )
-    res = simulate_vehicles(sc, 1, steps=steps, config=cfg)
-    fine = dataclasses.replace(res, config=dataclasses.replace(cfg, position_interval=0.25))
-    ticks = sample_ticks(steps, 4)
-    truth = tracks_from_positions(fine.positions().drop(columns="replicate"), ticks)
-    # the same run: the once-a-step samples are the truth's every fourth tick
-    np.testing.assert_allclose(got[::4], truth.xy[::4], atol=1e-4)
-    off = np.linalg.norm(got - truth.xy, axis=2) > 0.1
-    assert off.mean() <= COARSE_OFF_SHARE
-    held = tracks_from_positions(coarse.drop(columns="replicate"), ticks)  # samples alone
-    assert (np.linalg.norm(held.xy - truth.xy, axis=2) > 0.1).mean() > 4 * COARSE_OFF_SHARE
 
 
 def test_rerun_is_imported_only_when_a_recording_is_asked_for(tmp_path):
@@ -469,10 +425,10 @@ def test_a_recording_inside_the_results_directory(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
 
 
-def test_swarmsim_rerun_reads_positions_only_without_segments(tmp_path, capsys):
-    """positions.parquet (the larger file) is not read when segments.parquet is there: a
-    broken positions file does not matter then; without the segments it is the source, and
-    its error names it."""
+def test_swarmsim_rerun_never_reads_positions_and_needs_the_segments(tmp_path, capsys):
+    """The vehicles are drawn from segments.parquet: a broken positions.parquet does not
+    matter; a vehicle-level directory without segments.parquet is an error naming it, and
+    no .rrd is made."""
     out = tmp_path / "res"
     args = ["run", "paper/case-2-3", "--model", "vehicle", "--fleet", "10", "--steps", "20"]
     assert main([*args, "--out", str(out), "-q"]) == 0
@@ -480,7 +436,7 @@ def test_swarmsim_rerun_reads_positions_only_without_segments(tmp_path, capsys):
     assert main(["rerun", str(out), "--out", str(tmp_path / "a.rrd"), "-q"]) == 0
     (out / "segments.parquet").unlink()
     assert main(["rerun", str(out), "--out", str(tmp_path / "b.rrd"), "-q"]) == 2
-    assert f"{out / 'positions.parquet'}" in capsys.readouterr().err
+    assert f"{out}: segments.parquet = None: a vehicle-level" in capsys.readouterr().err
     assert not (tmp_path / "b.rrd").exists()
 
 

@@ -6,9 +6,16 @@ import numpy as np
 import pytest
 
 from swarmsim.factory import Factory, cycle, line
-from swarmsim.recording.floor import GRAPH_EXTENT_POINTS, FloorLayout, stock_bars
-from swarmsim.recording.palette import NEGATIVE_RGB, STOCK_EMPTY_RGB, STOCK_FULL_RGB, stock_colors
-from swarmsim.recording.series import storage, trailing_mean
+from swarmsim.recording.floor import (
+    GRAPH_EXTENT_POINTS,
+    NEGATIVE_RGB,
+    STOCK_EMPTY_RGB,
+    STOCK_FULL_RGB,
+    FloorLayout,
+    stock_bars,
+    stock_colors,
+)
+from swarmsim.recording.record import storage, trailing_mean
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ from rerun.chunk import RrdReader
 
 from swarmsim.factory import Factory, star
 from swarmsim.recording import record_run
-from swarmsim.recording.palette import STATE_RGB, STATES
+from swarmsim.recording.floor import STATE_RGB, STATES
 
 T = 4
 
@@ -27,19 +27,15 @@ def star4() -> Factory:
 
 @pytest.fixture
 def rrd(tmp_path, star4):
-    positions = pd.DataFrame(
-        {
-            "time": np.repeat(np.arange(T + 1, dtype=float), 2),
-            "vehicle": np.tile([12, 5], T + 1),
-            "x": np.tile(star4.positions[[0, 3], 0], T + 1),
-            "y": np.tile(star4.positions[[0, 3], 1], T + 1),
-            "state": "idle",
-            "route": 0,
-        }
+    # vehicles 12 and 5, idle all run long at PP 1 and PP 4
+    (x1, y1), (x4, y4) = star4.positions[0], star4.positions[3]
+    segments = pd.DataFrame(
+        [(12, 0.0, T, "idle", 0, x1, y1, x1, y1), (5, 0.0, T, "idle", 0, x4, y4, x4, y4)],
+        columns=["vehicle", "t0", "t1", "state", "route", "ax", "ay", "bx", "by"],
     )
     path = tmp_path / "static.rrd"
     levels = np.arange((T + 1) * 8, dtype=float).reshape(T + 1, 8)
-    record_run(path, factory=star4, levels=levels, steps=T, positions_frame=positions)
+    record_run(path, factory=star4, levels=levels, steps=T, segments_frame=segments)
     return path
 
 

@@ -47,7 +47,7 @@ def main() -> int:
         levels=levels_from_trajectories(tabs["trajectories"], 0, "trajectories"),
         steps=STEPS,
         routes_frame=tabs["routes"],
-        positions_frame=tabs["positions"],
+        segments_frame=tabs["segments"],
         trips_frame=tabs["trips"],
         events_frame=tabs["events"],
         name="case-2-3, vehicle level (physical, 30 vehicles)",

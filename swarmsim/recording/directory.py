@@ -2,9 +2,10 @@
 
 Reads the files of docs/architecture.md ("Result files") for one replicate and calls
 :func:`~swarmsim.recording.record.record_run`. Only ``summary.json`` and
-``trajectories.parquet`` are required; routes, segments (else positions), trips and events
-are drawn when present. The factory (layout included) and the disturbances come from the directory's
-``scenario.toml`` through the scenario loader (see :func:`load_factory` for the fallbacks).
+``trajectories.parquet`` are required; routes, segments (the vehicles), trips (their lost
+dispatches) and events are drawn when present. The factory (layout included) and the
+disturbances come from the directory's ``scenario.toml`` through the scenario loader (see
+:func:`load_factory` for the fallbacks).
 """
 
 from __future__ import annotations
@@ -24,8 +25,12 @@ import pyarrow.parquet as pq
 
 from swarmsim.errors import ScenarioError
 from swarmsim.factory.factory import Factory
-from swarmsim.recording.events import disturbance_events
-from swarmsim.recording.inputs import RESULT_TABLES, RecordingError, check_rrd_target
+from swarmsim.recording.inputs import (
+    RESULT_TABLES,
+    RecordingError,
+    check_rrd_target,
+    disturbance_events,
+)
 from swarmsim.recording.motion import VehicleTracks
 from swarmsim.recording.record import record_run
 from swarmsim.scenario.builtin import resolve_scenario
@@ -42,7 +47,6 @@ def record_directory(
     *,
     samples_per_step: int = 4,
     spawn: bool = False,
-    factory: Factory | None = None,
     scenario: Scenario | None = None,
     tables: Mapping[str, pd.DataFrame | None] | None = None,
     vehicle_tracks: VehicleTracks | None = None,
@@ -50,18 +54,17 @@ def record_directory(
 ) -> Path:
     """Record replicate ``replicate`` of the run in ``result_dir`` to ``rrd_path``.
 
-    ``factory`` overrides the factory read from ``scenario.toml``; ``scenario``, the run's
-    scenario when the caller has it, stands for ``scenario.toml`` altogether (its factory,
-    unless ``factory`` is given, and its disturbances). ``tables`` maps result
+    ``scenario``, the run's scenario when the caller has it, stands for ``scenario.toml``
+    (its factory and its disturbances). ``tables`` maps result
     file names without ``.parquet`` (:data:`RESULT_TABLES`: ``trajectories``, ``routes``,
-    ``positions``, ``segments``, ``trips``, ``events``) to frames already in memory, e.g. the ``result.tables()`` that ``swarmsim
-    run`` has just written: those files are then not read back (``None`` for a table the
-    run does not have: the file is not looked for either). ``vehicle_tracks`` are
-    vehicle positions already sampled at the recording's ticks (see :func:`record_run`);
-    ``positions.parquet`` is then not read. ``summary`` is the content of ``summary.json``
+    ``positions``, ``segments``, ``trips``, ``events``) to frames already in memory, e.g.
+    the ``result.tables()`` that ``swarmsim run`` has just written: those files are then
+    not read back (``None`` for a table the run does not have: the file is not looked for
+    either). ``vehicle_tracks`` are vehicle positions already sampled at the recording's
+    ticks (see :func:`record_run`); ``segments.parquet`` is then not read. ``summary`` is the content of ``summary.json``
     when the caller has it: with it, ``scenario`` and every table the recording draws given,
     nothing is read from ``result_dir``, which need not exist yet (``swarmsim run --rerun``
-    records while it writes the directory). Sim time per step is ``summary["step_seconds"]``
+    records from memory). Sim time per step is ``summary["step_seconds"]``
     when the summary has it, else 1 s.
     """
     check_rrd_target(rrd_path, "record_directory", "rrd_path")  # before reading anything
@@ -93,23 +96,27 @@ def record_directory(
 
     traj = table("trajectories", required=True)
     levels = levels_from_trajectories(traj, replicate, root / "trajectories.parquet")
-    if scenario is not None:
-        factory = scenario.factory if factory is None else factory
-    elif factory is None:
+    if scenario is None:
         factory, scenario = load_factory(root, summary, levels[0])
     else:
-        scenario = _find_scenario(root, summary)
+        factory = scenario.factory
     delays = _delays(design, factory, root / "summary.json")
-    # The vehicles' motion from the best source there is: tracks given, else the exact state
-    # segments, else the position samples (what a directory written before segments has).
-    # Segments are looked at before positions, so that positions.parquet (the larger file)
-    # is not read when they are there.
     frames = dict.fromkeys(RESULT_TABLES[1:])
-    for name in ("routes", "segments", "positions", "trips", "events"):
-        motion = name in ("segments", "positions")
-        if motion and (vehicle_tracks is not None or frames["segments"] is not None):
-            continue
-        frames[name] = _replicate_rows(table(name), replicate)
+    for name in ("routes", "segments", "trips", "events"):
+        if name != "segments" or vehicle_tracks is None:
+            frames[name] = _replicate_rows(table(name), replicate)
+    # a vehicle-level directory written before segments.parquet existed
+    before_segments = (root / "positions.parquet").is_file() and not (
+        root / "segments.parquet"
+    ).is_file()
+    if vehicle_tracks is None and "segments" not in given and before_segments:
+        raise RecordingError(
+            str(root),
+            "segments.parquet",
+            None,
+            "a vehicle-level results directory with this file (the vehicles' motion; "
+            "positions.parquet is not recorded): run `swarmsim run --model vehicle` again",
+        )
     events = _with_disturbances(frames["events"], scenario, steps)
     try:
         return record_run(
@@ -118,7 +125,6 @@ def record_directory(
             levels=levels,
             steps=steps,
             routes_frame=frames["routes"],
-            positions_frame=frames["positions"],
             segments_frame=frames["segments"],
             trips_frame=frames["trips"],
             events_frame=events,

@@ -1,4 +1,5 @@
-"""Validation of what a recording is made from: arrays and result-file frames.
+"""What a recording is made from, checked and turned into arrays: levels, result frames,
+route signals and events. Needs no rerun (``swarmsim run`` checks its options with it).
 
 Every check raises :class:`RecordingError` naming the source (a file or argument), the key
 (column or argument), the bad value and what is allowed.
@@ -7,7 +8,7 @@ Every check raises :class:`RecordingError` naming the source (a file or argument
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -19,8 +20,8 @@ from swarmsim.errors import SwarmsimError
 __all__ = [
     "EVENT_COLUMNS",
     "EVENT_KINDS",
+    "EVENT_LEVELS",
     "MAX_SAMPLES_PER_STEP",
-    "POSITION_COLUMNS",
     "RESULT_FILES",
     "RESULT_TABLES",
     "ROUTE_COLUMNS",
@@ -31,8 +32,10 @@ __all__ = [
     "check_levels",
     "check_rrd_target",
     "check_samples_per_step",
-    "check_series",
-    "one_replicate",
+    "disturbance_events",
+    "event_rows",
+    "lost_dispatch_events",
+    "route_arrays",
 ]
 
 #: Largest ``--samples-per-step`` the command line takes: far beyond what a viewer shows
@@ -44,12 +47,17 @@ RESULT_TABLES = ("trajectories", "routes", "positions", "segments", "trips", "ev
 #: take one of these names there).
 RESULT_FILES = (*(f"{name}.parquet" for name in RESULT_TABLES), "summary.json", "scenario.toml")
 ROUTE_COLUMNS = ("step", "route", "u_c", "u_a")
-POSITION_COLUMNS = ("time", "vehicle", "x", "y", "state", "route")
 SEGMENT_COLUMNS = ("vehicle", "t0", "t1", "state", "route", "ax", "ay", "bx", "by")
 TRIP_COLUMNS = ("vehicle", "route", "origin", "destination", "kind", "depart", "arrive")
 EVENT_COLUMNS = ("time", "kind", "text")
-#: Event kinds of ``events.parquet`` (docs/architecture.md).
-EVENT_KINDS = ("disturbance", "breakdown", "repair", "lost_dispatch")
+#: Text-log level of each event kind of ``events.parquet`` (docs/architecture.md).
+EVENT_LEVELS = {
+    "disturbance": "WARN",
+    "breakdown": "ERROR",
+    "repair": "INFO",
+    "lost_dispatch": "WARN",
+}
+EVENT_KINDS = tuple(EVENT_LEVELS)
 
 
 class RecordingError(SwarmsimError, ValueError):
@@ -113,32 +121,6 @@ def check_levels(levels: Any, steps: Any, n_buffers: int) -> tuple[np.ndarray, i
     return arr, int(steps)
 
 
-def check_series(name: str, values: Any, length: int) -> np.ndarray:
-    """An optional per-step series as a finite float ``(length,)`` array."""
-    arr = np.asarray(values, dtype=float)
-    if arr.shape != (length,):
-        raise RecordingError(
-            "record_run", f"{name}.shape", arr.shape, f"({length},): one value per step 0..T"
-        )
-    if not np.isfinite(arr).all():
-        raise RecordingError("record_run", name, arr[~np.isfinite(arr)][0], "finite values")
-    return arr
-
-
-def one_replicate(frame: pd.DataFrame, source: str) -> pd.DataFrame:
-    """``frame`` if it holds at most one replicate; a frame mixing replicates is an error."""
-    if "replicate" in frame.columns:
-        reps = pd.unique(frame["replicate"])
-        if reps.size > 1:
-            raise RecordingError(
-                source,
-                "replicate",
-                sorted(reps.tolist())[:5],
-                "a single replicate (select one first)",
-            )
-    return frame
-
-
 def check_frame(frame: Any, source: str, columns: Iterable[str]) -> pd.DataFrame:
     """A pandas DataFrame with the given columns, of one replicate."""
     if not isinstance(frame, pd.DataFrame):
@@ -148,4 +130,94 @@ def check_frame(frame: Any, source: str, columns: Iterable[str]) -> pd.DataFrame
         raise RecordingError(
             source, "columns", sorted(frame.columns), f"must include {', '.join(missing)}"
         )
-    return one_replicate(frame, source)
+    if "replicate" in frame.columns and (reps := pd.unique(frame["replicate"])).size > 1:
+        raise RecordingError(
+            source, "replicate", sorted(reps.tolist())[:5], "a single replicate (select one first)"
+        )
+    return frame
+
+
+def route_arrays(frame: pd.DataFrame, steps: int, n_routes: int) -> tuple[np.ndarray, np.ndarray]:
+    """``u_c`` and ``u_a`` as ``(T, M)`` arrays from a ``routes.parquet`` frame.
+
+    Steps run 0..T-1 and routes 1..M; a (step, route) the frame lacks is NaN (a gap in the plot).
+    """
+    step = frame["step"].to_numpy(dtype=np.int64)
+    route = frame["route"].to_numpy(dtype=np.int64)
+    for key, vals, lo, hi in (("step", step, 0, steps - 1), ("route", route, 1, n_routes)):
+        bad = (vals < lo) | (vals > hi)
+        if bad.any():
+            raise RecordingError("routes", key, int(vals[bad][0]), f"an integer in {lo}..{hi}")
+    if pd.MultiIndex.from_arrays([step, route]).has_duplicates:
+        raise RecordingError(
+            "routes", "(step, route)", "duplicate rows", "one row per step and route"
+        )
+    u_c = np.full((steps, n_routes), np.nan)
+    u_a = np.full((steps, n_routes), np.nan)
+    u_c[step, route - 1] = frame["u_c"].to_numpy(dtype=float)
+    u_a[step, route - 1] = frame["u_a"].to_numpy(dtype=float)
+    return u_c, u_a
+
+
+def disturbance_events(disturbances: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
+    """An events frame from scenario ``[[disturbances]]`` tables (``step``, ``pp`` 1-based,
+    ``buffer``, ``amount``), e.g. when a run wrote no ``events.parquet``."""
+    rows = [
+        {
+            "time": float(d["step"]),
+            "kind": "disturbance",
+            "text": f"disturbance: {float(d['amount']):+g} units at PP {d['pp']} {d['buffer']} buffer",
+        }
+        for d in disturbances
+    ]
+    return pd.DataFrame(rows, columns=list(EVENT_COLUMNS))
+
+
+def lost_dispatch_events(trips: pd.DataFrame) -> pd.DataFrame:
+    """An events frame with one row per lost dispatch in ``trips.parquet``."""
+    lost = trips[trips["kind"].astype(str) == "lost"]
+    text = [
+        f"lost dispatch: route {int(r)} ({int(o)} -> {int(d)}), vehicle {v}"
+        for r, o, d, v in zip(
+            lost["route"], lost["origin"], lost["destination"], lost["vehicle"], strict=True
+        )
+    ]
+    return pd.DataFrame(
+        {"time": lost["depart"].to_numpy(dtype=float), "kind": "lost_dispatch", "text": text}
+    )
+
+
+def event_rows(
+    events: pd.DataFrame | None, trips: pd.DataFrame | None, steps: int
+) -> tuple[np.ndarray, np.ndarray, list[str], list[str]] | None:
+    """``(time, step, text, level)`` of the events inside the run, sorted by time; None
+    without any. ``events`` are ``events.parquet`` rows; the lost dispatches of ``trips``
+    are added unless ``events`` lists them already.
+
+    ``time`` is in control steps; ``step`` is ``ceil(time)``, the tick convention of
+    :func:`swarmsim.recording.motion.tick_steps`. Events outside ``0..steps`` are an error.
+    """
+    frames = []
+    if events is not None and len(events):
+        frames.append(check_frame(events, "events", EVENT_COLUMNS)[list(EVENT_COLUMNS)])
+    has_lost = bool(frames) and (frames[0]["kind"].astype(str) == "lost_dispatch").any()
+    if trips is not None and len(trips) and not has_lost:
+        frames.append(lost_dispatch_events(check_frame(trips, "trips", TRIP_COLUMNS)))
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        return None
+    frame = pd.concat(frames, ignore_index=True)
+    kinds = frame["kind"].astype(str)
+    unknown = ~kinds.isin(EVENT_KINDS)
+    if unknown.any():
+        raise RecordingError(
+            "events", "kind", kinds[unknown].iloc[0], f"one of {', '.join(EVENT_KINDS)}"
+        )
+    f = frame.assign(kind=kinds).sort_values("time", kind="stable")
+    time = f["time"].to_numpy(dtype=float)
+    bad = ~np.isfinite(time) | (time < 0) | (time > steps)
+    if bad.any():
+        raise RecordingError("events", "time", float(time[bad][0]), f"a time in 0..{steps} steps")
+    step = np.ceil(time - 1e-9).astype(np.int64)
+    text = [f"[{k}] {t}" for k, t in zip(f["kind"], f["text"].astype(str), strict=True)]
+    return time, step, text, [EVENT_LEVELS[k] for k in f["kind"]]
