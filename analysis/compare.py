@@ -1,29 +1,24 @@
-"""Vehicle level vs aggregate model: where does the aggregate model stop predicting the floor?
+"""Vehicle level vs aggregate model: does the aggregate model predict the floor?
 
-:func:`compare_models` runs ensembles of both models on one scenario and measures how far the
-vehicle level departs: per buffer and step the standardized mean difference (SMD, Cohen's d
-with a floor on the pooled standard deviation so that two nearly frozen ensembles a hair apart
-do not count as far apart), and two-sample Kolmogorov-Smirnov tests per buffer at chosen steps
-(Bonferroni over steps and buffers at family-wise rate ``KS_ALPHA``). Verdict: ``agrees`` when no
-KS test rejects and the largest |SMD| is within noise (as a z statistic, Bonferroni over every
-step and buffer at ``KS_ALPHA``); otherwise ``departs``, with where. |SMD| >= ``SMD_LARGE`` is
-called a large departure (Cohen), >= 0.2 medium.
-
-The physical-floor sweep (fleet size, capacity, transit variability, breakdowns) is in
-:mod:`analysis.sweep`.
+:func:`compare_models` runs ensembles of both models on one scenario. One criterion decides the
+verdict, here and in every row of the physical-floor sweep (:mod:`analysis.sweep`): the
+aggregate model **predicts** the vehicle level when the |difference of the ensemble-mean
+levels|, averaged over every step and buffer, is at most ``tol`` units of material (default
+:data:`PREDICT_TOL`); otherwise it **departs**. Whether a difference is *detectable* is reported
+beside the verdict, never as a second verdict: per buffer and step the standardized mean
+difference (SMD, Cohen's d with a floor on the pooled standard deviation so that two nearly
+frozen ensembles a hair apart do not count as far apart) as a z statistic, and two-sample
+Kolmogorov-Smirnov tests per buffer at chosen steps, both Bonferroni-corrected at family-wise
+rate ``KS_ALPHA``. With enough replicates every difference, however small, is detectable; the
+tolerance says which ones matter. |SMD| >= ``SMD_LARGE`` is called large (Cohen), >= 0.2 medium.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import io
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
-
-import matplotlib
-
-matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -33,16 +28,23 @@ from scipy import stats
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis import metrics as mt
 from swarmsim.analysis.stats import standardized_mean_difference
+from swarmsim.plotting import mark_disturbances, png_bytes
 from swarmsim.scenario.model import Scenario
 
 __all__ = [
     "KS_ALPHA",
+    "PREDICT_TOL",
     "SMD_LARGE",
     "Comparison",
     "compare_levels",
     "compare_models",
 ]
 
+#: The aggregate model predicts the vehicle level when the ensemble-mean levels differ by at most
+#: this much on average over steps and buffers (units of material): half the smallest dead zone
+#: of the paper's designs (delta_min = 1.11), below which a difference does not change, on
+#: average, what a route controller decides.
+PREDICT_TOL = 0.5
 #: Family-wise false-alarm rate of the KS tests (Bonferroni over steps and buffers).
 KS_ALPHA = 0.01
 #: |SMD| at or above this is a large departure (Cohen's convention).
@@ -74,9 +76,13 @@ class Comparison:
     Attributes
     ----------
     verdict:
-        ``agrees`` or ``departs``.
+        ``predicts`` (``mean_abs_mean_difference <= tol``) or ``departs``: the one criterion.
     reason:
-        One line with the numbers behind the verdict.
+        One line with the numbers behind the verdict and whether the difference is detectable.
+    tol:
+        The tolerance of the verdict, units of material.
+    detectable:
+        Whether the KS or SMD tests find a difference (family-wise ``KS_ALPHA``).
     max_smd:
         Largest |SMD| over steps and buffers, with ``where`` (step, pp, buffer).
     ks:
@@ -99,6 +105,25 @@ class Comparison:
     smd: np.ndarray
     metrics: pd.DataFrame
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)
+    tol: float = PREDICT_TOL
+    detectable: bool = False
+    disturbance_steps: tuple[int, ...] = ()
+
+    @property
+    def predicts(self) -> bool:
+        return self.verdict == "predicts"
+
+    def sentence(self) -> str:
+        """The verdict as a sentence: "the aggregate model predicts the vehicle (...)" or
+        "the vehicle (...) departs from the aggregate model"."""
+        if self.predicts:
+            return f"the {self.labels[1]} model predicts the {self.labels[0]}"
+        return f"the {self.labels[0]} departs from the {self.labels[1]} model"
+
+    @property
+    def mean_abs_mean_difference(self) -> float:
+        """|difference of the ensemble means| averaged over steps and buffers, units."""
+        return float(self.extra["mean_abs_mean_difference"])
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -106,7 +131,10 @@ class Comparison:
             "models": list(self.labels),
             "replicates": list(self.replicates),
             "verdict": self.verdict,
+            "criterion": "mean |difference| of the ensemble-mean levels <= tolerance",
+            "tolerance": self.tol,
             "reason": self.reason,
+            "detectable": self.detectable,
             "max_abs_smd": self.max_smd,
             "max_abs_smd_at": self.where,
             "smd_large": SMD_LARGE,
@@ -121,6 +149,11 @@ class Comparison:
     def figure(self) -> bytes:
         """Per buffer: both ensembles' mean and 5-95% band over time (PNG bytes)."""
         return _bands_figure(self)
+
+
+def verdict_of(mean_abs_difference: float, tol: float) -> str:
+    """The one criterion: ``predicts`` when ``mean_abs_difference <= tol``, else ``departs``."""
+    return "predicts" if mean_abs_difference <= tol else "departs"
 
 
 def _bands(levels: np.ndarray, label: str) -> pd.DataFrame:
@@ -148,8 +181,12 @@ def compare_levels(
     labels: tuple[str, str] = ("vehicle", "aggregate"),
     ks_steps: Sequence[int] = KS_STEPS,
     disturbance_steps: Sequence[int] = (),
+    tol: float = PREDICT_TOL,
 ) -> Comparison:
-    """Compare ensembles ``a`` and ``b`` (``(R, T+1, 2N)`` levels, units of material)."""
+    """Compare ensembles ``a`` and ``b`` (``(R, T+1, 2N)`` levels, units of material); the
+    verdict is :func:`verdict_of` the mean |difference| of their means at ``tol`` units."""
+    if not tol > 0:
+        raise ValueError(f"tol = {tol}: must be > 0 units of material")
     a, b = mt.as_levels(a), mt.as_levels(b)
     if a.shape[1:] != b.shape[1:]:
         raise ValueError(f"ensembles differ in shape: {a.shape} vs {b.shape}")
@@ -193,22 +230,29 @@ def compare_levels(
     n_tests = int(np.count_nonzero(np.abs(smd) > 0)) or 1
     z_crit = float(stats.norm.isf(KS_ALPHA / (2 * n_tests)))
     size = "large" if max_smd >= SMD_LARGE else ("medium" if max_smd >= 0.2 else "small")
-    if n_rej == 0 and z_max <= z_crit:
-        verdict = "agrees"
-        reason = (
-            f"no KS test rejects ({len(ks)} tests at steps {steps}, family-wise {KS_ALPHA}); largest |SMD| "
-            f"{max_smd:.3f} ({size}; {at}) within noise (z {z_max:.2f} <= {z_crit:.2f})"
+    detectable = not (n_rej == 0 and z_max <= z_crit)
+    mad = float(mdiff.mean())
+    verdict = verdict_of(mad, tol)
+    cmp_word = "<=" if verdict == "predicts" else ">"
+    if not detectable:
+        test = (
+            f"no detectable difference: no KS test rejects ({len(ks)} tests at steps {steps}, "
+            f"family-wise {KS_ALPHA}), largest |SMD| {max_smd:.3f} ({size}; {at}) within noise "
+            f"(z {z_max:.2f} <= {z_crit:.2f})"
         )
     else:
-        verdict = "departs"
         worst = ks.loc[ks["p"].idxmin()]
-        reason = (
-            f"{n_rej} of {len(ks)} KS tests reject (smallest p {worst.p:.2g} at step {worst.step}, PP "
-            f"{worst.pp} {worst.buffer}); largest |SMD| {max_smd:.3f} ({size}; {at}; z {z_max:.2f} vs "
-            f"{z_crit:.2f}); largest mean difference {max_diff:.3g} units of material"
+        test = (
+            f"a detectable difference: {n_rej} of {len(ks)} KS tests reject (smallest p "
+            f"{worst.p:.2g} at step {worst.step}, PP {worst.pp} {worst.buffer}), largest |SMD| "
+            f"{max_smd:.3f} ({size}; {at}; z {z_max:.2f} vs {z_crit:.2f})"
         )
+    reason = (
+        f"mean |difference| of the ensemble means {mad:.3g} {cmp_word} {tol:g} units of material "
+        f"(largest {max_diff:.3g}); {test}"
+    )
     bands = pd.concat([_bands(a, labels[0]), _bands(b, labels[1])], ignore_index=True)
-    extra = {"max_abs_mean_difference": max_diff, "mean_abs_mean_difference": float(mdiff.mean())}
+    extra = {"max_abs_mean_difference": max_diff, "mean_abs_mean_difference": mad}
     return Comparison(
         name,
         labels,
@@ -222,6 +266,9 @@ def compare_levels(
         smd,
         met,
         extra,
+        float(tol),
+        detectable,
+        tuple(int(d) for d in disturbance_steps),
     )
 
 
@@ -235,12 +282,13 @@ def compare_models(
     ks_steps: Sequence[int] = KS_STEPS,
     vehicles: dict[str, Any] | None = None,
     simulate_vehicles: Callable[..., Any] | None = None,
+    tol: float = PREDICT_TOL,
 ) -> Comparison:
     """Ensembles of the vehicle level (``mode`` or the scenario's) and the aggregate model.
 
     ``vehicles`` replaces the scenario's ``[vehicles]`` table (raw keys, validated by the
     vehicle level). The two ensembles use different seeds' children of the same root, as
-    independent samples must.
+    independent samples must. ``tol``: the verdict's tolerance, units of material.
     """
     if simulate_vehicles is None:
         from swarmsim.vehicles import simulate_vehicles
@@ -254,7 +302,7 @@ def compare_models(
     ds = sorted({d.step for d in sc.disturbances})
     label = f"vehicle ({getattr(veh, 'mode', mode or 'aggregate')})"
     cmp = compare_levels(
-        sc.name, np.asarray(veh.levels), agg.levels, (label, "aggregate"), ks_steps, ds
+        sc.name, np.asarray(veh.levels), agg.levels, (label, "aggregate"), ks_steps, ds, tol
     )
     if hasattr(veh, "summary"):
         s = veh.summary()
@@ -301,6 +349,7 @@ def _bands_figure(cmp: Comparison) -> bytes:
                 lw=1.1,
                 label=f"{model}: mean, 5-95% band",
             )
+        mark_disturbances(ax, cmp.disturbance_steps, text=j == 0)
         ax.set_title(f"PP{pp} {buf}", fontsize=9)
         ax.grid(True, alpha=0.3)
         if j % cols == 0:
@@ -311,12 +360,12 @@ def _bands_figure(cmp: Comparison) -> bytes:
         axes[j // cols, j % cols].axis("off")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=9)
+    word = "<=" if cmp.predicts else ">"
     fig.suptitle(
-        f"{cmp.scenario}: {cmp.verdict} (largest |SMD| {cmp.max_smd:.2f}; R = {cmp.replicates[0]} "
-        f"vs {cmp.replicates[1]})",
+        f"{cmp.scenario}: {cmp.sentence()} (mean |difference| "
+        f"{cmp.mean_abs_mean_difference:.2f} {word} {cmp.tol:g} units; "
+        f"{'detectable' if cmp.detectable else 'no detectable difference'}; largest |SMD| "
+        f"{cmp.max_smd:.2f}; R = {cmp.replicates[0]} vs {cmp.replicates[1]})",
         fontsize=11,
     )
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)

@@ -7,7 +7,8 @@ variant's ensemble with one ensemble of the aggregate model (:func:`analysis.com
 The answer is read from one number per row, ``mean_abs_mean_difference``: the |difference of the
 ensemble means| of the floor and of the aggregate model, averaged over every step and buffer
 (units of material). The aggregate model *predicts* the floor where this stays at or below
-``PREDICT_TOL``. A first row, ``noise floor``, compares the aggregate model with a second,
+``PREDICT_TOL``: the criterion of :func:`analysis.compare.compare_levels`, the same one that
+gives ``swarmsim compare`` its verdict, whose comparison is the sweep's baseline row. A first row, ``noise floor``, compares the aggregate model with a second,
 independent ensemble of itself: the value the statistic takes from sampling alone at this
 number of replicates. The statistical verdict of :func:`compare_levels` (KS and SMD tests) is
 kept in ``verdict``: with enough replicates it finds every departure, however small, so it says
@@ -17,13 +18,8 @@ whether a departure is *detectable*, not whether it matters.
 from __future__ import annotations
 
 import dataclasses
-import io
 from collections.abc import Callable
 from typing import Any
-
-import matplotlib
-
-matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -31,16 +27,12 @@ import pandas as pd
 from matplotlib.patches import Patch
 
 from swarmsim.aggregate import simulate_aggregate
-from swarmsim.analysis.compare import compare_levels
+from swarmsim.analysis.compare import PREDICT_TOL, Comparison, compare_levels
+from swarmsim.plotting import png_bytes
 from swarmsim.scenario.model import Scenario
 
 __all__ = ["PREDICT_TOL", "answer", "default_sweep", "physical_sweep", "sweep_figure"]
 
-#: The aggregate model predicts the floor when the floor's ensemble-mean levels differ from the
-#: model's by at most this much on average over steps and buffers (units of material): half
-#: the smallest dead zone of the paper's designs (delta_min = 1.11), below which a difference
-#: does not change, on average, what a route controller decides.
-PREDICT_TOL = 0.5
 
 Variant = tuple[str, Any, dict[str, Any]]
 
@@ -81,16 +73,17 @@ def default_sweep(scenario: Scenario, fleet: int) -> list[Variant]:
     return out
 
 
-def _row(factor: str, value: Any, cmp, summary: dict | None, replicates: int, tol: float) -> dict:
+def _row(factor: str, value: Any, cmp: Comparison, summary: dict | None) -> dict:
     fl = cmp.metrics.set_index(["model", "metric"])["mean"]
     a, b = cmp.labels
     s = summary or {}
-    mad = float(cmp.extra["mean_abs_mean_difference"])
+    replicates = cmp.replicates[0]
     return {
         "factor": factor,
         "value": str(value),
-        "predicts": "yes" if mad <= tol else "no",
-        "mean_abs_mean_difference": mad,
+        "predicts": "yes" if cmp.predicts else "no",
+        "replicates": replicates,
+        "mean_abs_mean_difference": cmp.mean_abs_mean_difference,
         "max_abs_mean_difference": float(cmp.extra["max_abs_mean_difference"]),
         "verdict": cmp.verdict,
         "max_abs_smd": cmp.max_smd,
@@ -121,15 +114,22 @@ def physical_sweep(
     variants: list[Variant] | None = None,
     progress: Callable[[str], None] | None = None,
     tol: float = PREDICT_TOL,
+    baseline: Comparison | None = None,
 ) -> pd.DataFrame:
     """One row per variant of a physical floor (after a ``noise floor`` row): whether the
     aggregate model predicts it (``predicts``, ``mean_abs_mean_difference`` against ``tol``
     units of material), the statistical departure (largest |SMD|, KS rejections), fluctuation
-    of both, and the floor's fleet, lost dispatches, service ratio and utilisation."""
+    of both, and the floor's fleet, lost dispatches, service ratio and utilisation.
+
+    ``baseline``: the comparison of the scenario's own floor already made (``swarmsim compare``'s
+    headline, from :func:`analysis.compare.compare_models` in physical mode); the baseline row is
+    that comparison, not a second ensemble, so the two can never disagree."""
     from swarmsim.vehicles import simulate_vehicles
 
     if not tol > 0:
         raise ValueError(f"tol = {tol}: must be > 0 units of material")
+    if baseline is not None and baseline.tol != tol:
+        raise ValueError(f"baseline was judged at tol = {baseline.tol}, the sweep at {tol}")
     seed = scenario.seed if seed is None else int(seed)
     agg = simulate_aggregate(scenario, replicates, seed=seed, steps=steps, detail=())
     ds = sorted({d.step for d in scenario.disturbances})
@@ -142,8 +142,9 @@ def physical_sweep(
         agg.levels,
         ("aggregate (2nd)", "aggregate"),
         disturbance_steps=ds,
+        tol=tol,
     )
-    rows.append(_row("noise floor", "aggregate vs aggregate", cmp, None, replicates, tol))
+    rows.append(_row("noise floor", "aggregate vs aggregate", cmp, None))
     base = {k: v for k, v in dict(scenario.vehicles).items() if k != "mode"}
     base["mode"] = "physical"
     if variants is None:
@@ -154,6 +155,9 @@ def physical_sweep(
     for factor, value, keys in variants:
         if progress:
             progress(f"{factor} = {value}")
+        if factor == "baseline" and baseline is not None:
+            rows.append(_row(factor, value, baseline, baseline.extra.get("vehicle_summary")))
+            continue
         sc = dataclasses.replace(scenario, vehicles={**base, **keys})
         veh = simulate_vehicles(sc, replicates, seed=seed + 1, steps=steps, detail=())
         cmp = compare_levels(
@@ -162,8 +166,9 @@ def physical_sweep(
             agg.levels,
             ("physical", "aggregate"),
             disturbance_steps=ds,
+            tol=tol,
         )
-        rows.append(_row(factor, value, cmp, veh.summary(), replicates, tol))
+        rows.append(_row(factor, value, cmp, veh.summary()))
     return pd.DataFrame(rows)
 
 
@@ -269,7 +274,4 @@ def sweep_figure(table: pd.DataFrame, title: str, tol: float = PREDICT_TOL) -> b
         fontsize=8,
     )
     fig.suptitle(title, fontsize=11)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)

@@ -1,4 +1,6 @@
-"""Vehicle vs aggregate comparison: agrees on the same distribution, departs when it should."""
+"""Vehicle vs aggregate comparison: one criterion (the mean |difference| of the ensemble means
+against a tolerance) decides predicts / departs, in the headline and in every sweep row; the
+statistical tests say whether a difference is detectable."""
 
 from __future__ import annotations
 
@@ -8,7 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swarmsim.analysis.compare import compare_levels, compare_models
+from swarmsim.analysis import sweep as sweep_module
+from swarmsim.analysis.compare import PREDICT_TOL, compare_levels, compare_models, verdict_of
 from swarmsim.analysis.sweep import answer, physical_sweep
 from swarmsim.cli.main import main
 from swarmsim.scenario import load_scenario
@@ -23,38 +26,56 @@ def ensembles(shift: float = 0.0, seed: int = 0):
     return a, b
 
 
-def test_same_distribution_agrees():
+def test_same_distribution_predicts_and_is_not_detectable():
     # KS and SMD tests at family-wise 1% each: a false alarm at this fixed seed has prob < 2%.
     a, b = ensembles()
     cmp = compare_levels("toy", a, b, ks_steps=(10, 30, 50))
-    assert cmp.verdict == "agrees", cmp.reason
+    assert cmp.verdict == "predicts" and not cmp.detectable, cmp.reason
     assert cmp.max_smd < 0.5
 
 
-def test_shifted_buffer_departs_and_is_located():
+def test_shifted_buffer_is_detectable_and_located():
     a, b = ensembles(shift=0.6)
     cmp = compare_levels("toy", a, b, ks_steps=(10, 30, 50))
-    assert cmp.verdict == "departs"
+    assert cmp.detectable
     assert cmp.where["pp"] == 2 and cmp.where["buffer"] == "output" and cmp.where["step"] >= 30
     rejected = cmp.ks[cmp.ks.rejected]
     assert set(zip(rejected.pp, rejected.buffer, strict=True)) == {(2, "output")}
     assert cmp.max_smd == pytest.approx(0.6, abs=0.3)
 
 
-def test_aggregate_mode_agrees_with_the_aggregate_model():
+def test_one_criterion_decides_the_verdict():
+    # A shift of 2 units in every buffer from step 30 of 0..50: mean |difference| about
+    # 2 x 21/51 = 0.82 units, far beyond the noise (sd 1, 300 replicates: about 0.07).
+    a, b = ensembles()
+    b = b.copy()
+    b[:, 30:, :] += 2.0
+    mad = float(np.abs(a.mean(axis=0) - b.mean(axis=0)).mean())
+    for tol in (0.5 * mad, 0.99 * mad, mad, 2 * mad):
+        cmp = compare_levels("toy", a, b, ks_steps=(10, 30, 50), tol=tol)
+        assert cmp.verdict == ("predicts" if mad <= tol else "departs")
+        assert cmp.verdict == verdict_of(mad, tol) and cmp.to_dict()["tolerance"] == tol
+        assert cmp.detectable  # the tests find the shift whatever the tolerance
+    assert compare_levels("toy", a, b, ks_steps=(10,)).verdict == "departs"  # default 0.5
+    with pytest.raises(ValueError, match="tol"):
+        compare_levels("toy", a, b, tol=0)
+
+
+def test_aggregate_mode_predicts_the_aggregate_model():
     sc = load_scenario("paper/case-2-3")
     cmp = compare_models(sc, 100, mode="aggregate")
-    assert cmp.verdict == "agrees", cmp.reason
+    assert cmp.verdict == "predicts" and not cmp.detectable, cmp.reason
 
 
-def test_delay_one_step_off_departs():
+def test_delay_one_step_off_is_detectable():
     sc = load_scenario("paper/case-2-3")
 
     def off_by_one(*args, **kw):
         return simulate_vehicles(*args, _delay_offset=1, **kw)
 
     cmp = compare_models(sc, 100, mode="aggregate", simulate_vehicles=off_by_one)
-    assert cmp.verdict == "departs", cmp.reason
+    assert cmp.detectable, cmp.reason
+    assert "a detectable difference" in cmp.reason
 
 
 def test_physical_floor_departs_and_small_fleets_lose_dispatches():
@@ -71,6 +92,24 @@ def test_physical_floor_departs_and_small_fleets_lose_dispatches():
     assert small.predicts == "no" and noise.predicts == "yes"
     assert small.mean_abs_mean_difference > 4 * noise.mean_abs_mean_difference
     assert "fleet: stops predicting at 3" in " ".join(answer(table))
+
+
+def test_sweep_baseline_row_is_the_headline_comparison():
+    sc = load_scenario("paper/case-2-3")
+    head = compare_models(sc, 10, mode="physical")
+    table = physical_sweep(
+        sc, 6, variants=[("baseline", "own floor", {}), ("fleet", 3, {"fleet": 3})], baseline=head
+    )
+    base = table[table.factor == "baseline"].iloc[0]
+    assert base.predicts == ("yes" if head.verdict == "predicts" else "no")
+    assert base.mean_abs_mean_difference == head.mean_abs_mean_difference
+    assert base.replicates == 10 and (table[table.factor != "baseline"].replicates == 6).all()
+    assert base.fleet == head.extra["vehicle_summary"]["fleet"]
+    # Every row uses the one criterion.
+    for _, r in table.iterrows():
+        assert r.predicts == ("yes" if r.mean_abs_mean_difference <= PREDICT_TOL else "no")
+    with pytest.raises(ValueError, match="tol"):
+        physical_sweep(sc, 6, variants=[], baseline=head, tol=1.0)
 
 
 def test_answer_names_the_first_value_beyond_the_tolerance():
@@ -120,9 +159,36 @@ def test_cli_compare_writes_outputs(tmp_path, capsys):
         == 0
     )
     summary = json.loads((out / "compare.json").read_text())
-    assert summary["verdict"] in ("agrees", "departs") and summary["ks_tests"] == 36
+    assert summary["verdict"] in ("predicts", "departs") and summary["ks_tests"] == 36
+    assert summary["verdict"] == verdict_of(summary["mean_abs_mean_difference"], 0.5)
+    assert not (out / "sweep.csv").exists()  # the sweep is physical mode's
     assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
     assert "vehicle level (aggregate)" in capsys.readouterr().out
     assert main(["compare", "paper/case-1", "--ks-steps", "a,b", "--out", str(out)]) == 2
     assert main(["compare", "paper/case-1", "--ks-steps", "50,999", "--out", str(out)]) == 2
     assert "step 999 is beyond the run" in capsys.readouterr().err
+
+
+def test_cli_compare_physical_headline_and_sweep_baseline_agree(tmp_path, monkeypatch, capsys):
+    # Two variants instead of the default dozen keep the test short; the CLI path is the same.
+    monkeypatch.setattr(
+        sweep_module,
+        "default_sweep",
+        lambda scenario, fleet: [("baseline", f"fleet {fleet}", {}), ("fleet", 3, {"fleet": 3})],
+    )
+    out = tmp_path / "cmp"
+    args = ["compare", "paper/case-2-3", "-R", "4", "--sweep-replicates", "2", "--mode", "physical"]
+    for tol in ("0.5", "0.01"):  # 0.01: below the noise, so the verdict is departs
+        assert main([*args, "--tolerance", tol, "--out", str(out / tol)]) == 0
+        summary = json.loads((out / tol / "compare.json").read_text())
+        sweep = pd.read_csv(out / tol / "sweep.csv")
+        base = sweep[sweep.factor == "baseline"].iloc[0]
+        assert summary["tolerance"] == float(tol)
+        assert (base.predicts == "yes") == (summary["verdict"] == "predicts")
+        assert base.mean_abs_mean_difference == pytest.approx(
+            summary["mean_abs_mean_difference"], rel=1e-12
+        )
+        assert (out / tol / "sweep.png").is_file()
+    assert summary["verdict"] == "departs"
+    out_text = capsys.readouterr().out
+    assert "the vehicle (physical) departs from the aggregate model" in out_text

@@ -1,9 +1,15 @@
 """``swarmsim compare``: vehicle level against the aggregate model (analysis.compare).
 
-Writes into ``--out``: ``compare.json`` (verdict, largest standardized mean difference, KS
-summary, both ensembles' metrics), ``ks.csv``, ``bands.parquet`` (per-buffer mean and 5-95% band
-over time of both models), ``compare.png``; in physical mode also ``sweep.csv`` and ``sweep.png``
-(how far the floor departs as fleet size, capacity, transit variability and breakdowns vary).
+One criterion gives the verdict: the aggregate model *predicts* the vehicle level when the
+ensemble-mean levels differ by at most ``--tolerance`` units on average over steps and buffers,
+else it *departs*; whether a difference is statistically detectable is said beside it.
+
+Writes into ``--out`` in every mode: ``compare.json`` (verdict, tolerance, mean and largest
+difference, detectability: largest standardized mean difference and KS summary, both ensembles'
+metrics), ``ks.csv``, ``bands.parquet`` (per-buffer mean and 5-95% band over time of both models),
+``compare.png``. In physical mode, unless ``--no-sweep``, also ``sweep.csv`` and ``sweep.png``:
+how far the floor departs as fleet size, capacity, transit variability and breakdowns vary; the
+sweep's baseline row is the headline comparison itself.
 """
 
 from __future__ import annotations
@@ -28,10 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "compare",
         help="compare the vehicle level with the aggregate model (and sweep a physical floor)",
         description=(
-            "Run ensembles of the vehicle level and of the aggregate model, compare them per buffer "
-            "over time (largest standardized mean difference, two-sample KS at chosen steps) and give a "
-            "verdict. In physical mode, also tabulate how far the floor departs as fleet size, buffer "
-            "capacity, transit variability and breakdowns vary."
+            "Run ensembles of the vehicle level and of the aggregate model and say whether the "
+            "aggregate model predicts the vehicle level (its ensemble-mean levels within --tolerance "
+            "units on average) and whether any difference is detectable (largest standardized mean "
+            "difference, two-sample KS at chosen steps). Writes compare.json, ks.csv, bands.parquet "
+            "and compare.png; in physical mode also sweep.csv and sweep.png (how far the floor "
+            "departs as fleet size, buffer capacity, transit variability and breakdowns vary; its "
+            "baseline row is the headline comparison)."
         ),
     )
     add_scenario_argument(p)
@@ -69,8 +78,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         metavar="UNITS",
-        help="sweep: the aggregate model predicts the floor when the mean |difference| of the "
-        "ensemble-mean levels stays at or below this (units of material; default 0.5)",
+        help="the aggregate model predicts the vehicle level when the mean |difference| of the "
+        "ensemble-mean levels stays at or below this (units of material; default 0.5); the "
+        "verdict and every sweep row use it",
     )
     p.add_argument(
         "--out",
@@ -95,8 +105,8 @@ def _steps(text: str) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     # Only the CLI imports the analysis layer.
-    from swarmsim.analysis.compare import compare_models
-    from swarmsim.analysis.sweep import PREDICT_TOL, answer, physical_sweep, sweep_figure
+    from swarmsim.analysis.compare import PREDICT_TOL, compare_models
+    from swarmsim.analysis.sweep import answer, physical_sweep, sweep_figure
     from swarmsim.vehicles import VehicleConfig
 
     check_output_directory(args.out)  # before the long computation, not after it
@@ -119,7 +129,9 @@ def run(args: argparse.Namespace) -> int:
         scenario.vehicles, source=scenario.source, factory=scenario.factory
     )
     mode = args.mode or cfg.mode
-    cmp = compare_models(scenario, args.replicates, args.seed, mode=mode, ks_steps=ks_steps)
+    cmp = compare_models(
+        scenario, args.replicates, args.seed, mode=mode, ks_steps=ks_steps, tol=tol
+    )
     sweep = None
     if mode == "physical" and not args.no_sweep:
         sweep = physical_sweep(
@@ -128,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
             args.seed,
             progress=lambda s: print(f"swarmsim compare: sweep {s}", file=sys.stderr),
             tol=tol,
+            baseline=cmp,  # the headline comparison is the baseline row: one verdict
         )
     with staged_directory(args.out) as stage:
         sio.write_json(cmp.to_dict(), stage / "compare.json")
@@ -140,18 +153,20 @@ def run(args: argparse.Namespace) -> int:
                 sweep_figure(sweep, f"{scenario.name}: physical floor vs aggregate model", tol),
                 stage / "sweep.png",
             )
-    print(f"{scenario.name}: vehicle level ({mode}) vs aggregate model: {cmp.verdict}")
+    print(f"{scenario.name}: vehicle level ({mode}) vs aggregate model: {cmp.sentence()}")
     print(f"  {cmp.reason}")
     if sweep is not None:
         print(
             f"\nWhere does the aggregate model stop predicting the floor? (predicts: mean "
             f"|difference| of the ensemble-mean levels <= {tol:g} units of material, averaged "
-            f"over steps and buffers; {args.sweep_replicates} replicates per row)"
+            f"over steps and buffers; {args.sweep_replicates} replicates per row, the baseline "
+            f"is the comparison above with {args.replicates})"
         )
         cols = [
             "factor",
             "value",
             "predicts",
+            "replicates",
             "mean_abs_mean_difference",
             "max_abs_mean_difference",
             "fleet",
