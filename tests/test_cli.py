@@ -183,12 +183,12 @@ def test_failed_run_keeps_earlier_results(tmp_path, monkeypatch, exc):
     assert [p.name for p in tmp_path.iterdir()] == ["r"]  # no staging directory left behind
 
 
-def test_rerun_of_an_existing_directory_replaces_it_whole(tmp_path):
+def test_rerun_of_an_existing_directory_replaces_its_results_and_keeps_other_files(tmp_path):
     out = tmp_path / "r"
     main(["run", "paper/case-1", "-R", "2", "--steps", "10", "-q", "--out", str(out)])
-    (out / "stale.txt").write_text("from an older run")
+    (out / "notes.txt").write_text("the user's")  # not swarmsim's: never deleted
     main(["run", "paper/case-1", "-R", "3", "--steps", "10", "-q", "--out", str(out)])
-    assert not (out / "stale.txt").exists()
+    assert (out / "notes.txt").read_text() == "the user's"
     assert json.loads((out / "summary.json").read_text())["replicates"] == 3
 
 

@@ -5,15 +5,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import shutil
 import sys
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 from tqdm import tqdm
 
-from swarmsim.errors import SwarmsimError
+from swarmsim import results_dir
 from swarmsim.scenario import load_scenario, resolve_scenario
 from swarmsim.scenario.model import Scenario
 
@@ -27,9 +25,10 @@ __all__ = [
     "staged_directory",
 ]
 
-#: A directory holding one of these files is earlier swarmsim results, which a new run may
-#: replace whole (``run``: summary.json, ``compare``: compare.json, ``paper``: report.md).
-RESULT_MARKERS = ("summary.json", "compare.json", "report.md")
+#: A directory holding one of these files (and no manifest) is earlier swarmsim results,
+#: which a new run may replace (``run``: summary.json, ``compare``: compare.json, ``paper``:
+#: report.md).
+RESULT_MARKERS = results_dir.MARKERS
 
 
 def add_scenario_argument(parser: argparse.ArgumentParser) -> None:
@@ -98,33 +97,20 @@ def progress_bar(total: int, desc: str, quiet: bool) -> Iterator:
         yield bar.update
 
 
+def _note(message: str) -> None:
+    print(f"swarmsim: note: {message}", file=sys.stderr)
+
+
 def check_output_directory(target: str | os.PathLike) -> Path:
     """``target`` as an output directory that a run may create or replace, or a
-    :class:`SwarmsimError` saying why not.
+    :class:`SwarmsimError` saying why not; from here on this process holds it (a second
+    run into it is refused) until the results are in place or the command ends.
 
-    The whole directory is replaced on success, so it must be absent, empty, or earlier
-    swarmsim results (it holds one of :data:`RESULT_MARKERS`): ``--out ~/data`` must never
-    delete a user's files. It must not be the current directory or one above it.
+    It must be absent, empty, or earlier swarmsim results, and not the current directory or
+    one above it; entries of it that swarmsim did not write are kept when it is replaced
+    (:mod:`swarmsim.results_dir`).
     """
-    target = Path(target)
-    where = target.expanduser().resolve()
-    here = Path.cwd().resolve()
-    if where == here or where in here.parents:
-        raise SwarmsimError(
-            f"--out {target}: is the current directory or above it; name a new results directory"
-        )
-    if not where.exists():
-        return target
-    if not where.is_dir():
-        raise SwarmsimError(f"--out {target}: exists and is not a directory")
-    entries = [p.name for p in where.iterdir()]
-    if entries and not any(m in entries for m in RESULT_MARKERS):
-        raise SwarmsimError(
-            f"--out {target}: exists and holds files that are not swarmsim results (no "
-            f"{' / '.join(RESULT_MARKERS)}); it would be replaced whole, so name a new or "
-            "empty directory"
-        )
-    return target
+    return results_dir.claim(target, _note)
 
 
 @contextlib.contextmanager
@@ -132,25 +118,9 @@ def staged_directory(target: str | os.PathLike) -> Iterator[Path]:
     """A fresh staging directory beside ``target`` that replaces ``target`` on success.
 
     Each file of a run is written into the staging directory; only when the whole run has
-    succeeded is the directory swapped in. A failed or interrupted run leaves ``target``
-    as it was (earlier results stay intact) and removes the staging directory.
+    succeeded is it exchanged with ``target`` in one step. A failed or interrupted run
+    leaves ``target`` as it was (earlier results intact) and removes the staging directory.
     ``target`` must pass :func:`check_output_directory` (checked here as well).
     """
-    target = check_output_directory(target).expanduser().resolve()
-    target.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent))
-    try:
+    with results_dir.staged(target, _note) as stage:
         yield stage
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(stage, 0o777 & ~umask)  # mkdtemp makes it 0700; results are ordinary folders
-    old = None
-    if target.exists():
-        old = target.parent / f".{target.name}.{os.getpid()}.old"
-        os.replace(target, old)
-    os.replace(stage, target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)

@@ -9,6 +9,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from swarmsim import results_dir, signals
 from swarmsim.errors import SwarmsimError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -29,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    signals.raise_on_sigterm()  # `kill PID` cleans up as Ctrl-C does
     try:
         # inside the try: importing the subcommands takes most of a second (Ctrl-C then too)
         args = build_parser().parse_args(argv)
@@ -42,9 +44,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         with contextlib.suppress(OSError, ValueError, AttributeError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except KeyboardInterrupt:
-        print("swarmsim: interrupted; nothing half-written was left behind", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (signals.Terminated)
+        how = "terminated (SIGTERM)" if isinstance(exc, signals.Terminated) else "interrupted"
+        print(f"swarmsim: {how}; nothing half-written was left behind", file=sys.stderr)
+        return signals.exit_status(exc)
+    finally:
+        results_dir.release_all()  # a command that failed before its results were in place
 
 
 if __name__ == "__main__":
