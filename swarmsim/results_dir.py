@@ -39,13 +39,16 @@ __all__ = [
     "KNOWN_FILES",
     "MANIFEST",
     "MARKERS",
+    "SWEEP_FILES",
     "Contents",
+    "check_file_target",
     "claim",
     "contents",
     "recover",
     "release",
     "release_all",
     "staged",
+    "will_write",
 ]
 
 #: The manifest of a results directory: the names swarmsim wrote there (JSON).
@@ -68,10 +71,17 @@ KNOWN_FILES = frozenset(
 #: ``swarmsim rerun DIR``): drawn from its results, so they go when the results are replaced.
 DERIVED_FILES = ("levels.png", "recording.rrd")
 
+#: The files of a sweep's directory (``swarmsim sweep``; its manifest.json holds a
+#: "fingerprint"), which no other command may overwrite.
+SWEEP_FILES = ("manifest.json", "points.csv", "points.parquet")
+
 Notify = Callable[[str], None]
 
 #: Locks this process holds, by resolved directory, with the directories made for them.
 _held: dict[Path, tuple[DirectoryLock, list[Path]]] = {}
+#: Entries a command will write into a claimed directory after its results are in place
+#: (``run --rerun DIR/rec.rrd``): listed in the manifest with the results.
+_later: dict[Path, set[str]] = {}
 
 
 @dataclass(frozen=True)
@@ -111,6 +121,48 @@ def _manifest_files(path: Path) -> list[str] | None:
     if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
         return None
     return files
+
+
+def check_file_target(path: str | os.PathLike, option: str) -> Path:
+    """``path`` as a Path if a command may write a file there; a :class:`SwarmsimError`
+    when it is a directory or one of the files of a results directory (what ``run``,
+    ``compare``, ``paper`` or ``sweep`` wrote there, its manifest included).
+
+    What is drawn from a results directory (:data:`DERIVED_FILES`, any recording ``*.rrd``)
+    may be written again; so may any other name inside it.
+    """
+    p = Path(path)
+    full = p.absolute().parent.resolve() / p.name  # the name itself is replaced, not followed
+    if full.is_dir():
+        raise SwarmsimError(f"{option} = {str(p)!r}: is a directory; name a file")
+    parent = full.parent
+    if not parent.is_dir():
+        return p
+    theirs = _sweep_files(parent)
+    if p.name not in theirs:
+        state = contents(parent)
+        if state.kind == "results":
+            theirs = tuple(n for n in state.own if not _drawn_from_results(n))
+    if p.name in theirs:
+        shown = ", ".join(sorted(theirs)[:4]) + (", ..." if len(theirs) > 4 else "")
+        raise SwarmsimError(
+            f"{option} = {str(p)!r}: a file of the results in {parent} ({shown}), which it "
+            "would overwrite; name another file"
+        )
+    return p
+
+
+def _drawn_from_results(name: str) -> bool:
+    return name in DERIVED_FILES or name.endswith(".rrd")
+
+
+def _sweep_files(directory: Path) -> tuple[str, ...]:
+    """:data:`SWEEP_FILES` if ``directory`` is a sweep's (its manifest has a fingerprint)."""
+    try:
+        data = json.loads((directory / SWEEP_FILES[0]).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return ()
+    return SWEEP_FILES if isinstance(data, dict) and "fingerprint" in data else ()
 
 
 def _leftover_pattern(name: str) -> re.Pattern[str]:
@@ -208,9 +260,25 @@ def _lock(shown: Path, where: Path) -> None:
     _held[where] = (lock, created)
 
 
+def will_write(target: str | os.PathLike, path: str | os.PathLike) -> None:
+    """Say that ``path`` will be written once the results of the claimed directory
+    ``target`` are in place (a recording inside it): its entry in ``target`` is then
+    swarmsim's (it goes when the results are next replaced), unless it is a user's folder
+    that is there now (kept, as it was). Nothing happens for a path outside ``target``."""
+    where = Path(target).expanduser().resolve()
+    full = Path(path).absolute().parent.resolve() / Path(path).name
+    if not full.is_relative_to(where) or full == where:
+        return
+    top = full.relative_to(where).parts[0]
+    if where.exists() and top in contents(where).user:
+        return
+    _later.setdefault(where, set()).add(top)
+
+
 def release(target: str | os.PathLike) -> None:
     """Let go of the lock on ``target`` (if held) and remove directories made for it that
     stayed empty."""
+    _later.pop(Path(target).expanduser().resolve(), None)
     held = _held.pop(Path(target).expanduser().resolve(), None)
     if held is not None:
         lock, created = held
@@ -234,11 +302,13 @@ def _remove_empty(directories: Iterable[Path]) -> None:
 def staged(target: str | os.PathLike, notify: Notify) -> Iterator[Path]:
     """A fresh staging directory beside ``target`` that replaces it when the body succeeds.
 
-    ``target`` is claimed (:func:`claim`) if it is not yet, and released at the end. A body
+    ``target`` is claimed (:func:`claim`) if it is not yet, and then released at the end
+    (one claimed before stays held: the command may write more, see :func:`will_write`). A body
     that fails or is interrupted leaves ``target`` as it was and the staging directory
     removed; an :class:`OSError` while writing (a full disk, a read-only file system) becomes
     a :class:`SwarmsimError` naming it.
     """
+    owned = Path(target).expanduser().resolve() not in _held
     shown = claim(target, notify)
     where = shown.expanduser().resolve()
     stage: Path | None = None
@@ -259,7 +329,8 @@ def staged(target: str | os.PathLike, notify: Notify) -> Iterator[Path]:
     finally:
         if stage is not None:
             shutil.rmtree(stage, ignore_errors=True)
-        release(where)
+        if owned:
+            release(where)
 
 
 def _describe(exc: OSError) -> str:
@@ -287,7 +358,8 @@ def _commit(stage: Path, where: Path, shown: Path, notify: Notify) -> None:
             )
         for name in user:
             _link_tree(where / name, stage / name)
-    manifest = {"written_by": "swarmsim", "files": written}
+    later = sorted(_later.get(where, set()) - set(written) - set(user))
+    manifest = {"written_by": "swarmsim", "files": written + later}
     (stage / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     umask = os.umask(0)
     os.umask(umask)

@@ -209,7 +209,10 @@ def test_time_to_event_kaplan_meier_median_by_hand():
     # More than half never settle: no median, said in words.
     e = time_to_event(np.array([3.0, np.nan, np.nan]), 10)
     assert np.isnan(e.median) and str(e) == "not settled: median > 10 (1 of 3 settled)"
-    assert str(time_to_event(np.array([np.nan, np.nan]), 150)) == "not settled by step 150 (0 of 2 settled)"
+    assert (
+        str(time_to_event(np.array([np.nan, np.nan]), 150))
+        == "not settled by step 150 (0 of 2 settled)"
+    )
     # Nothing censored: the median and the mean are the plain ones.
     e = time_to_event(np.array([1.0, 2.0, 3.0, 4.0, 9.0]), 10)
     assert e.median == 3.0 and e.mean == pytest.approx(3.8)

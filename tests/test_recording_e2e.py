@@ -379,8 +379,7 @@ def test_a_run_that_fails_writing_its_results_leaves_no_recording(tmp_path, monk
         return real(frame, target)
 
     monkeypatch.setattr(run_mod, "write_parquet", failing)
-    with pytest.raises(OSError, match="disk full"):
-        main([*args, "-q", "--rerun", str(rrd)])
+    assert main([*args, "-q", "--rerun", str(rrd)]) == 2  # one line naming the error
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]  # no .rrd, no temporary
     assert _listing(out) == before
 

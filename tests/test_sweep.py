@@ -174,7 +174,9 @@ def test_another_seed_gives_other_outputs(sweep_file, tmp_path):
 
 
 # ---------------------------------------------------------------------- failures
-def test_a_failing_point_is_reported_and_the_others_finish(sweep_file, tmp_path, monkeypatch, capsys):
+def test_a_failing_point_is_reported_and_the_others_finish(
+    sweep_file, tmp_path, monkeypatch, capsys
+):
     from swarmsim.sweep import runner
 
     real = runner.run_task
@@ -189,7 +191,9 @@ def test_a_failing_point_is_reported_and_the_others_finish(sweep_file, tmp_path,
     rc = main(["sweep", str(sweep_file), "--out", str(out), "--workers", "1"])
     assert rc == 1
     err = capsys.readouterr().err
-    assert "point 1 (control.gain = 0.5, transport.delay = 5) failed: RuntimeError: worker lost" in err
+    assert (
+        "point 1 (control.gain = 0.5, transport.delay = 5) failed: RuntimeError: worker lost" in err
+    )
     table = pd.read_csv(out / "points.csv")
     assert table["state"].tolist() == ["done", "failed", "done", "done", "done"]
     assert not (out / "points" / "1").exists()

@@ -22,9 +22,7 @@ CHUNKS = ((0, 3), (3, 4), (4, 7))
 
 def _chunks_aggregate(sc, backend, detail):
     return [
-        simulate_aggregate(
-            sc, b - a, 5, 60, detail=detail, backend=backend, first_replicate=a
-        )
+        simulate_aggregate(sc, b - a, 5, 60, detail=detail, backend=backend, first_replicate=a)
         for a, b in CHUNKS
     ]
 
@@ -37,9 +35,7 @@ def test_aggregate_chunks_concatenate_to_the_single_run(case, backend):
     whole = simulate_aggregate(sc, 7, 5, 60, detail=detail, backend=backend)
     parts = _chunks_aggregate(sc, backend, detail)
     np.testing.assert_array_equal(np.concatenate([p.levels for p in parts]), whole.levels)
-    np.testing.assert_array_equal(
-        np.concatenate([p.in_transit for p in parts]), whole.in_transit
-    )
+    np.testing.assert_array_equal(np.concatenate([p.in_transit for p in parts]), whole.in_transit)
     # the detailed replicates land in the chunk that holds them, under their own index
     assert [p.detail for p in parts] == [(1,), (3,), (5,)]
     np.testing.assert_array_equal(np.concatenate([p.u_c for p in parts]), whole.u_c)
@@ -69,20 +65,14 @@ def test_first_replicate_must_not_be_negative():
 def test_vehicle_chunks_concatenate_to_the_single_run(mode):
     sc = load_scenario("paper/case-3-2")
     if mode == "physical":
-        sc = dataclasses.replace(
-            sc, vehicles={"mode": "physical", "fleet": 9, "capacity": 45}
-        )
+        sc = dataclasses.replace(sc, vehicles={"mode": "physical", "fleet": 9, "capacity": 45})
     whole = simulate_vehicles(sc, replicates=4, seed=3, steps=50, detail=(0, 2))
     parts = [
-        simulate_vehicles(
-            sc, replicates=b - a, seed=3, steps=50, detail=(0, 2), first_replicate=a
-        )
+        simulate_vehicles(sc, replicates=b - a, seed=3, steps=50, detail=(0, 2), first_replicate=a)
         for a, b in ((0, 1), (1, 4))
     ]
     np.testing.assert_array_equal(np.concatenate([p.levels for p in parts]), whole.levels)
-    np.testing.assert_array_equal(
-        np.concatenate([p.in_transit for p in parts]), whole.in_transit
-    )
+    np.testing.assert_array_equal(np.concatenate([p.in_transit for p in parts]), whole.in_transit)
     for name in ("trajectories", "trips", "routes"):
         got = pd.concat([p.tables()[name] for p in parts], ignore_index=True)
         pd.testing.assert_frame_equal(got, whole.tables()[name], check_exact=True)

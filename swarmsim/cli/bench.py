@@ -45,6 +45,10 @@ def _fmt(v) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.json is not None:  # before the benchmarks, and never a results file
+        from swarmsim.results_dir import check_file_target
+
+        check_file_target(args.json, "--json")
     rows: list[dict] = []
     t0 = time.perf_counter()
     for suite in args.suite:

@@ -70,6 +70,9 @@ def run(args: argparse.Namespace) -> int:
     from swarmsim.plotting import DPI, figure_levels
 
     path = args.dir / "trajectories.parquet"
+    from swarmsim.results_dir import check_file_target  # never one of the results' files
+
+    check_file_target(args.out or args.dir / "levels.png", "--out")
     if not path.is_file():
         raise SwarmsimError(
             f"{path}: not found; DIR must be a results directory written by `swarmsim run`"

@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         check_rrd_target,
         check_samples_per_step,
     )
+    from swarmsim.results_dir import check_file_target
 
     out = args.out if args.out is not None else args.dir / "recording.rrd"
     check_rrd_target(out, "swarmsim rerun", "--out")
@@ -56,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
         raise RecordingError(
             "swarmsim rerun", "--out", str(out), f"a name other than {', '.join(RESULT_FILES)}"
         )
+    check_file_target(out, "--out")  # nor a file of any other results directory
     check_samples_per_step(args.samples_per_step, "swarmsim rerun")
     path = record_directory(
         args.dir,

@@ -8,6 +8,7 @@ import shutil
 import time
 from pathlib import Path
 
+from swarmsim import results_dir
 from swarmsim.cli.common import (
     add_scenario_argument,
     check_output_directory,
@@ -174,6 +175,8 @@ def run(args: argparse.Namespace) -> int:
     check_output_directory(out)  # before the simulation, not after it
     if args.rerun is not None:
         check_rrd_beside_results(args.rerun, out)
+        results_dir.check_file_target(args.rerun, "--rerun")  # another directory's files
+        results_dir.will_write(out, args.rerun)  # a recording inside --out is swarmsim's
     steps = scenario.steps if args.steps is None else args.steps
     _check_memory(args.replicates, steps, scenario.factory.n_buffers)
     return _run(args, scenario, out)
