@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 
 from swarmsim.control import RouteControllers
+from swarmsim.control.jit import guidance
 from swarmsim.control.spec import ControlSpec
 from swarmsim.factory import Factory, line
 from swarmsim.scenario.model import Flow, Scenario, TransportSpec
 from swarmsim.theory.compensator import DelayCompensator
 from swarmsim.vehicles import simulate_vehicles
-from swarmsim.vehicles.guidance import LocalSensor, route_guidance
+from swarmsim.vehicles.guidance import LocalSensor, route_law
 
 EXACT = 1e-12
 
@@ -31,8 +32,8 @@ def test_scalar_guidance_matches_route_controllers(normalizer):
     y = rng.normal(0.0, 4.0, (200, m))
     y[:5] = ctl.delta  # on the dead-zone edge: outside (|y| < delta is inside)
     want = ctl.guidance(y)
-    got = np.array([[route_guidance(ctl, e)(v) for e, v in enumerate(row)] for row in y])
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+    got = np.array([[guidance(v, *route_law(ctl, e)) for e, v in enumerate(row)] for row in y])
+    np.testing.assert_array_equal(got, want)  # the same compiled law, scalar and vectorized
     assert np.count_nonzero(got == 0.0) > 0  # the dead zone was exercised
 
 

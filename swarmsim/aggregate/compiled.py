@@ -40,14 +40,8 @@ def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
     ring = np.zeros((r, kern.ring_len, n))
     transit = np.zeros(r)
     hist_len = max(kern.hist_len, 1)
-    hist_i = np.zeros((r, hist_len, n))
+    hist_i = np.zeros((r, n, hist_len))
     hist_o = np.zeros_like(hist_i)
-    coef = np.zeros((hist_len + 1, n, 2, 2))
-    dn = np.zeros(n, dtype=np.int64)
-    for lag, a, b, c in kern.comp_terms:
-        coef[lag, :, a, b] = c[:, 0]
-    for i, cp in enumerate(kern.compensators):
-        dn[i] = 0 if cp is None else cp.d
     dist_steps = sorted(kern.disturbances)
     dist_row = np.full(steps + 2, -1, dtype=np.int64)
     dist_i = np.zeros((max(1, len(dist_steps)), n))
@@ -60,10 +54,6 @@ def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
     detail_row = np.full(r, -1, dtype=np.int64)
     for j, k in enumerate(detail):
         detail_row[k] = j
-    norm_kind = {"arctan": kmod.NORM_ARCTAN, "tanh": kmod.NORM_TANH, "linear": kmod.NORM_LINEAR}[
-        kern.normalizer
-    ]
-    theta_max = float(kern.theta_max or 1.0)
     block = draw_block(steps, m, r)
     chunks = CHUNKS_PER_THREAD * numba.get_num_threads()
     uni = np.empty((r, block, m), dtype=np.float32)
@@ -89,8 +79,9 @@ def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
             kmod.run_block(
                 t, b0, b1, xi, xo, ring, transit, hist_i, hist_o, uni, dly,
                 kern.src, kern.dst, kern.delays, kern.trip_delays, f.h, kern.gain[:, 0],
-                kern.delta[:, 0], kern.dead_zone, norm_kind, theta_max, kern.flow_in[:, 0],
-                kern.flow_out[:, 0], dist_row, dist_i, dist_o, kern.compensated, coef, dn,
+                kern.delta[:, 0], kern.norm_kind, kern.theta_max, kern.flow_in[:, 0],
+                kern.flow_out[:, 0], dist_row, dist_i, dist_o, kern.compensated, kern.comp_coef,
+                kern.nominal_delays,
                 levels, transit_out, detail_row, u_c, u_a, chunks,
             )  # fmt: skip
             if progress is not None:

@@ -58,33 +58,25 @@ class StepPlan:
         self.delta = c.delta[:, None]
         self.dead_zone = c.has_dead_zone
         self.normalizer = c.normalizer
-        self.f = c.f
-        self.theta_max = c.theta_max
+        self.norm_kind = c.kind  # the law's code (swarmsim.control.laws)
+        self.theta_max = c.theta_arg
         fl = scenario.flow_vector()
         self.flow_in, self.flow_out = fl[0::2][:, None], fl[1::2][:, None]
         self.has_flow_in, self.has_flow_out = bool(fl[0::2].any()), bool(fl[1::2].any())
         self.disturbances = {
             s: (a[0::2][:, None], a[1::2][:, None]) for s, a in scenario.disturbance_table().items()
         }
-        # Compensator: y_I = c1[0,0] x_I + c1[0,1] x_O + sum_k ck[0,0] uI(t-k) + ck[0,1] uO(t-k)
+        # Compensators (compensator_output): per PP, its coefficients per lag, zero beyond its
+        # own nominal delay; a PP without one reads its levels (identity at lag 0).
         self.compensators = dsg.compensators
         self.compensated = any(cp is not None for cp in dsg.compensators)
         self.hist_len = int(max((cp.d for cp in dsg.compensators if cp is not None), default=0))
-        n, k = self.n, self.hist_len
-        coef = np.zeros((k + 1, n, 2, 2))  # coef[0] multiplies x(t), coef[k] multiplies u(t-k)
+        self.nominal_delays = np.array(
+            [0 if cp is None else cp.d for cp in dsg.compensators], dtype=np.int64
+        )
+        #: ``(N, H+1, 4)``: ``comp_coef[i, lag]`` = PP i's ``(c_II, c_IO, c_OI, c_OO)``.
+        self.comp_coef = np.zeros((self.n, self.hist_len + 1, 4))
+        self.comp_coef[:, 0] = (1.0, 0.0, 0.0, 1.0)
         for i, cp in enumerate(dsg.compensators):
-            if cp is None:
-                coef[0, i] = np.eye(2)
-                continue
-            cb = cp.C_blocks  # C_1 .. C_{d+1}; C_{j+1} multiplies u(t-d+j-1), j = 1..d
-            coef[0, i] = cb[0]
-            for j in range(1, cp.d + 1):
-                coef[cp.d - j + 1, i] = cb[j]
-        # Keep only the (lag, a, b) terms that are non-zero somewhere.
-        self.comp_terms = [
-            (lag, a, b, coef[lag, :, a, b][:, None])
-            for lag in range(k + 1)
-            for a in range(2)
-            for b in range(2)
-            if np.any(coef[lag, :, a, b] != 0.0)
-        ]
+            if cp is not None:
+                self.comp_coef[i, : cp.d + 1] = cp.lag_coefficients

@@ -10,6 +10,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from swarmsim.aggregate.plan import StepPlan, draw_block
+from swarmsim.control.jit import guidance_ufunc
+from swarmsim.theory.compensator import compensator_output
 
 __all__ = ["MIN_REPLICATES_PER_THREAD", "simulate_numpy"]
 
@@ -39,7 +41,8 @@ def _run_chunk(
     y_c = np.empty((m, r))
     u_c = np.zeros((m, r))
     scratch = np.empty((m, r))
-    mask = np.empty((m, r), dtype=bool)
+    guidance = guidance_ufunc()
+    coef = kern.comp_coef.transpose(1, 2, 0)[..., None]  # coef[lag][k]: (N, 1), over PPs
     p = np.empty((n, r))
     block = draw_block(steps, m, r)
     uni = np.empty((r, block, m), dtype=np.float32)
@@ -70,19 +73,12 @@ def _run_chunk(
                 dly_t = np.ascontiguousarray(dly[:, :nb].transpose(1, 2, 0))
         # 1. imbalance signals read by the route controllers
         if kern.compensated:
-            yi, yo = _compensator_output(kern, xi, xo, hist_i, hist_o, t)
+            yi, yo = compensator_output(coef, xi, xo, hist_i, hist_o, t, kern.hist_len)
             np.subtract(yo[kern.src], yi[kern.dst], out=y_c)
         else:
             np.subtract(xo[kern.src], xi[kern.dst], out=y_c)
-        # 2. guidance u_c = f(L y_c), zero in the dead zone (f is evaluated only outside it)
-        np.multiply(y_c, kern.gain, out=scratch)
-        if kern.dead_zone:
-            np.abs(y_c, out=u_c)
-            np.greater_equal(u_c, kern.delta, out=mask)
-            u_c.fill(0.0)
-            _normalize(kern, scratch, u_c, mask)
-        else:
-            _normalize(kern, scratch, u_c, None)
+        # 2. guidance u_c = f(L y_c), zero in the dead zone
+        guidance(y_c, kern.gain, kern.delta, kern.norm_kind, kern.theta_max, out=u_c)
         # 3. one actuator draw per route: +1 w.p. u_c (u_c > 0), -1 w.p. -u_c (u_c < 0)
         uu = uni_t[b]
         u_a = np.less(uu, u_c).astype(np.float64)
@@ -127,40 +123,6 @@ def _run_chunk(
             progress(10 * r)
     if progress is not None and steps % 10:
         progress((steps % 10) * r)
-
-
-def _normalize(
-    kern: StepPlan, theta: np.ndarray, out: np.ndarray, where: np.ndarray | None
-) -> None:
-    """``out = f(theta)`` (only where ``where`` is true, when given)."""
-    kw = {} if where is None else {"where": where}
-    if kern.normalizer == "arctan":
-        np.arctan(theta, out=out, **kw)
-        np.multiply(out, 2.0 / np.pi, out=out, **kw)
-    elif kern.normalizer == "tanh":
-        np.tanh(theta, out=out, **kw)
-    else:
-        val = np.clip(theta / kern.theta_max, -1.0, 1.0)
-        np.copyto(out, val, where=True if where is None else where)
-
-
-def _compensator_output(
-    kern: StepPlan, xi: np.ndarray, xo: np.ndarray, hist_i: np.ndarray, hist_o: np.ndarray, t: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Compensator outputs ``(y_I, y_O)`` of every PP, from ``x(t)`` and ``u(t-k)``, k = 1..d."""
-    yi = np.zeros_like(xi)
-    yo = np.zeros_like(xo)
-    for lag, a, b, c in kern.comp_terms:
-        if lag == 0:
-            src = xi if b == 0 else xo
-        else:
-            if lag > t:  # before the run started nothing was dispatched
-                continue
-            slot = (t - lag) % kern.hist_len
-            src = hist_i[slot] if b == 0 else hist_o[slot]
-        tgt = yi if a == 0 else yo
-        tgt += c * src
-    return yi, yo
 
 
 def _scatter_trips(

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarmsim.control.laws import normalizer_code
 from swarmsim.control.normalizers import Normalizer, make_normalizer
 
 __all__ = ["LAWS", "RouteControllers"]
@@ -23,6 +24,9 @@ LAWS = ("consensus", "procedure1", "procedure2")
 @dataclass(frozen=True, eq=False)
 class RouteControllers:
     """The controllers of all ``M`` routes, vectorized over the last axis.
+
+    The law itself (normalizer, dead zone) is :func:`swarmsim.control.laws.guidance`; this
+    class holds its parameters per route and applies it to arrays.
 
     Attributes
     ----------
@@ -57,10 +61,20 @@ class RouteControllers:
 
     def guidance(self, y_c: np.ndarray) -> np.ndarray:
         """``u_c`` in [-1, 1] for imbalance signals ``y_c`` (``(..., M)``, units of material)."""
+        from swarmsim.control.jit import guidance_ufunc  # numba loads on first use
+
         y_c = np.asarray(y_c, dtype=float)
-        u_c = self.f(y_c * self.gain)
-        u_c[np.abs(y_c) < self.delta] = 0.0
-        return u_c
+        return guidance_ufunc()(y_c, self.gain, self.delta, self.kind, self.theta_arg)
+
+    @property
+    def kind(self) -> int:
+        """The normalizer's code (:data:`swarmsim.control.laws.NORMALIZERS`)."""
+        return normalizer_code(self.normalizer, self.theta_max)
+
+    @property
+    def theta_arg(self) -> float:
+        """``theta_max`` as the compiled law takes it (1.0 where no normalizer reads it)."""
+        return 1.0 if self.theta_max is None else float(self.theta_max)
 
     @property
     def has_dead_zone(self) -> bool:

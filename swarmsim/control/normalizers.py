@@ -1,8 +1,9 @@
-"""Normalizers f(theta) of the transportation controller (paper eqs. 33-a/b/c).
+"""The normalizers f(theta) of (33) as array functions.
 
-A normalizer maps ``theta = L * y_c`` to a signed probability in [-1, 1]. The dead zone
-of (33) (``f = 0`` when ``|theta| < L * delta``) is applied by the controller
-(:mod:`swarmsim.control.controller`), not here, so that one normalizer serves every law.
+A normalizer maps ``theta = L * y_c`` to a signed probability in [-1, 1]. The definitions are
+in :mod:`swarmsim.control.laws`; this module hands out their NumPy form (a numba ufunc built
+from the same scalar code). The dead zone of (33) is the controller's
+(:mod:`swarmsim.control.controller`), so that one normalizer serves every law.
 """
 
 from __future__ import annotations
@@ -11,45 +12,36 @@ from collections.abc import Callable
 
 import numpy as np
 
+from swarmsim.control.laws import NORMALIZERS, normalizer_code
+
 __all__ = ["NORMALIZERS", "Normalizer", "make_normalizer"]
 
-Normalizer = Callable[[np.ndarray], np.ndarray]
-
-NORMALIZERS = ("arctan", "tanh", "linear")
-
-_TWO_OVER_PI = 2.0 / np.pi
+Normalizer = Callable[..., np.ndarray]
 
 
-def _arctan(theta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """(33-b): (2 / pi) atan(theta)."""
-    res = np.arctan(theta, out=out)
-    res *= _TWO_OVER_PI
-    return res
+class _ArrayNormalizer:
+    """``f(theta, out=None)``: normalizer ``kind`` on arrays (picklable, for worker processes)."""
 
+    __slots__ = ("kind", "theta_max")
 
-def _tanh(theta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """(33-a): tanh(theta)."""
-    return np.tanh(theta, out=out)
+    def __init__(self, kind: int, theta_max: float) -> None:
+        self.kind, self.theta_max = kind, theta_max
+
+    def __call__(self, theta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        from swarmsim.control.jit import normalize_ufunc  # numba loads on first use
+
+        return normalize_ufunc()(self.kind, theta, self.theta_max, out=out)
+
+    def __reduce__(self):
+        return (_ArrayNormalizer, (self.kind, self.theta_max))
 
 
 def make_normalizer(name: str, theta_max: float | None = None) -> Normalizer:
-    """The normalizer called ``name`` (``arctan``, ``tanh`` or ``linear``).
+    """The normalizer called ``name`` (``arctan``, ``tanh`` or ``linear``) on arrays.
 
     ``linear`` is (33-c): ``theta / theta_max`` saturated at +-1; it needs ``theta_max > 0``.
-    The returned callable accepts an optional ``out=`` array for in-place evaluation.
+    The returned callable ``f(theta, out=None)`` accepts an ``out=`` array for in-place
+    evaluation.
     """
-    if name == "arctan":
-        return _arctan
-    if name == "tanh":
-        return _tanh
-    if name == "linear":
-        if theta_max is None or not np.isfinite(theta_max) or theta_max <= 0:
-            raise ValueError(f"normalizer 'linear' needs theta_max > 0, got {theta_max!r}")
-        scale = 1.0 / float(theta_max)
-
-        def _linear(theta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-            res = np.multiply(theta, scale, out=out)
-            return np.clip(res, -1.0, 1.0, out=res)
-
-        return _linear
-    raise ValueError(f"normalizer = {name!r}: allowed are {', '.join(NORMALIZERS)}")
+    kind = normalizer_code(name, theta_max)
+    return _ArrayNormalizer(kind, float(theta_max) if theta_max is not None else 1.0)

@@ -15,7 +15,14 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["B_I", "B_O", "CompensatorCertificate", "DelayCompensator", "gamma_m_delay"]
+__all__ = [
+    "B_I",
+    "B_O",
+    "CompensatorCertificate",
+    "DelayCompensator",
+    "compensator_output",
+    "gamma_m_delay",
+]
 
 B_I = np.array([[1.0, 0.0], [0.0, 0.0]])
 """Selects the input buffer: the delayed part of ``u`` (35)."""
@@ -26,6 +33,36 @@ B_O = np.eye(2) - B_I
 PSD_TOL = 1e-9
 RESIDUAL_TOL = 1e-9
 GAMMA_TOL = 1e-9
+
+
+def compensator_output(coef, x_i, x_o, hist_i, hist_o, t: int, d: int):
+    """The compensator's output ``(y_I, y_O) = C_1 x(t) + sum_{lag=1..d} C_{d-lag+2} u(t-lag)``
+    (41-a), the one definition every simulator path uses.
+
+    ``coef[lag] = (c_II, c_IO, c_OI, c_OO)`` weighs ``x(t)`` (lag 0) or ``u(t - lag)``:
+    ``y_I += c_II u_I + c_IO u_O``, ``y_O += c_OI u_I + c_OO u_O``
+    (:attr:`DelayCompensator.lag_coefficients`). ``hist_i``, ``hist_o`` are rings of the
+    inputs ``u = [units sent toward I; -(units sent out of O)]``: ``u(s)`` is at position
+    ``s % len(hist_i)``, the ring holds at least ``d`` steps, and steps before the run are 0.
+    ``x_i``, ``x_o`` are the levels (units of material).
+
+    Written with indexing and arithmetic only, so one function serves floats (the vehicle
+    level, numba in the aggregate kernel) and arrays (the NumPy reference: ``coef`` entries
+    of shape ``(N, 1)``, ``hist[s]`` of shape ``(N, R)``, vectorized over PPs and replicates).
+    The sums run in a fixed order, so all paths agree to the last bit.
+    """
+    c = coef[0]
+    y_i = c[0] * x_i + c[1] * x_o
+    y_o = c[2] * x_i + c[3] * x_o
+    size = len(hist_i)
+    for lag in range(1, d + 1):
+        slot = (t - lag) % size
+        u_i = hist_i[slot]
+        u_o = hist_o[slot]
+        c = coef[lag]
+        y_i = y_i + c[0] * u_i + c[1] * u_o
+        y_o = y_o + c[2] * u_i + c[3] * u_o
+    return y_i, y_o
 
 
 def gamma_m_delay(h: float, d: int) -> float:
@@ -168,6 +205,15 @@ class DelayCompensator:
         return c
 
     @cached_property
+    def lag_coefficients(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The ``coef`` of :func:`compensator_output`: ``coef[0]`` from ``C_1`` (weighs
+        ``x(t)``), ``coef[lag]`` from ``C_{d-lag+2}`` (weighs ``u(t - lag)``), each as
+        ``(c[0,0], c[0,1], c[1,0], c[1,1])``; plain floats."""
+        c, d = self.C_blocks, self.d
+        blocks = [c[0]] + [c[d - lag + 1] for lag in range(1, d + 1)]
+        return tuple(tuple(float(v) for v in b.ravel()) for b in blocks)
+
+    @cached_property
     def C_bar(self) -> np.ndarray:
         """The compensator's output map ``Cbar = [C_1 ... C_{d+1}]`` of (41)."""
         return np.hstack(self.C_blocks)
@@ -198,8 +244,9 @@ class DelayCompensator:
         ``x``: ``(..., 2)`` current levels; ``u_hist``: ``(..., d, 2)`` with
         ``u_hist[..., 0, :] = u(t-d)`` and ``u_hist[..., d-1, :] = u(t-1)``.
         """
-        c = self.C_blocks
-        y = x @ c[0].T
-        for j in range(self.d):
-            y = y + u_hist[..., j, :] @ c[j + 1].T
-        return y
+        x = np.asarray(x, dtype=float)
+        u = np.moveaxis(np.asarray(u_hist, dtype=float), -2, 0)  # (d, ..., 2): ring, t = d
+        y_i, y_o = compensator_output(
+            self.lag_coefficients, x[..., 0], x[..., 1], u[..., 0], u[..., 1], self.d, self.d
+        )
+        return np.stack(np.broadcast_arrays(y_i, y_o), axis=-1)

@@ -29,10 +29,11 @@ from collections.abc import Sequence
 import numpy as np
 import simpy
 
+from swarmsim.control.jit import guidance
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 from swarmsim.vehicles.config import VehicleConfig
-from swarmsim.vehicles.guidance import LocalSensor, route_guidance
+from swarmsim.vehicles.guidance import LocalSensor, route_law
 from swarmsim.vehicles.transit import TransitModel
 
 __all__ = ["CONTROL_PHASE", "KINDS", "STATES", "Floor", "VehicleBase"]
@@ -139,7 +140,7 @@ class Floor:
         self.rng = streams
         self.transit = TransitModel(scenario, config, streams["transit"], delay_offset)
         self.sensors = [LocalSensor(c) for c in dsg.compensators]
-        self.guidance = [route_guidance(dsg.controllers, e) for e in range(self.m)]
+        self.laws = [route_law(dsg.controllers, e) for e in range(self.m)]
         # Shared state read by the processes.
         nb = 2 * self.n
         self.sens = [0.0] * nb  # published sensors y, per buffer row
@@ -243,7 +244,7 @@ class Floor:
 
     def _route(self, e: int):
         s_row, d_row = 2 * self.src[e] + 1, 2 * self.dst[e]
-        g = self.guidance[e]
+        gain, delta, kind, theta_max = self.laws[e]
         sens, uc, demand = self.sens, self.uc, self.demand
         s, d = self.src[e], self.dst[e]
         counts = self.counts
@@ -251,7 +252,7 @@ class Floor:
         detailed = self.detailed
         while True:
             yield self.control_evt
-            u = g(sens[s_row] - sens[d_row])
+            u = guidance(sens[s_row] - sens[d_row], gain, delta, kind, theta_max)
             if self.track_demand:
                 old = uc[e]
                 if old > 0.0:

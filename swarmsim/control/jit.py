@@ -1,0 +1,57 @@
+"""The laws of :mod:`swarmsim.control.laws` and the compensator output of
+:mod:`swarmsim.theory.compensator`, compiled by numba from their one definition.
+
+* Registered with ``numba.extending.register_jitable``, the plain functions become callable
+  from compiled code: the aggregate step loop (:mod:`swarmsim.aggregate.kernel`) calls them
+  and numba inlines them there.
+* :data:`guidance` is the scalar guidance compiled for calls from Python (the vehicle
+  level's route processes).
+* :func:`guidance_ufunc` and :func:`normalize_ufunc` are NumPy ufuncs built from the same
+  functions (``out=`` and ``where=`` work), for the array paths: the NumPy reference backend
+  and :class:`~swarmsim.control.RouteControllers`.
+
+:data:`LAWS_DIGEST` fingerprints the defining source files: numba's cache notices edits to
+the file of a cached function only, so the compiled step loop keys its cache on this digest
+as well (an edited law is recompiled, never served stale from the cache).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from functools import cache
+from pathlib import Path
+
+import numba
+import numpy as np
+from numba.extending import register_jitable
+
+from swarmsim.control import laws
+from swarmsim.theory import compensator
+
+__all__ = ["LAWS_DIGEST", "compensator_output", "guidance", "guidance_ufunc", "normalize_ufunc"]
+
+for _f in (laws.atan, laws.normalize, laws.in_dead_zone, laws.guidance):
+    register_jitable(inline="always")(_f)
+#: The compensator output (41-a), callable from compiled code.
+compensator_output = register_jitable(inline="always")(compensator.compensator_output)
+
+LAWS_DIGEST = hashlib.sha256(
+    b"".join(Path(m.__file__).read_bytes() for m in (laws, compensator))
+).hexdigest()
+
+#: ``guidance(y, gain, delta, kind, theta_max)`` compiled, for scalar calls from Python.
+guidance = numba.njit(cache=True)(laws.guidance)
+
+
+@cache
+def guidance_ufunc() -> np.ufunc:
+    """``u_c = guidance_ufunc(y, gain, delta, kind, theta_max)`` element-wise (a ufunc)."""
+    return numba.vectorize(["float64(float64, float64, float64, int64, float64)"], cache=True)(
+        laws.guidance
+    )
+
+
+@cache
+def normalize_ufunc() -> np.ufunc:
+    """``f = normalize_ufunc(kind, theta, theta_max)`` element-wise (a ufunc)."""
+    return numba.vectorize(["float64(int64, float64, float64)"], cache=True)(laws.normalize)
