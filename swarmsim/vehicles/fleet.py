@@ -16,18 +16,23 @@ the pick-ups expected while the nearest called vehicle drives there); its *reser
    from PPs without demand (a target under :data:`CALL_THRESHOLD`; at most
    :data:`CALL_RADIUS` routes away) that stay at or above their reserve.
 
-docs/vehicles.md gives the reasons and measured figures. The mixin expects the physical
-floor's ``pools`` (idle vehicles per PP, FIFO), the vehicles' ``wake`` events and ``token``
-counters, and ``transit_sizes()``; it keeps ``incoming`` (vehicles driving empty toward
-each PP) up to date with the vehicles, which decrement it on arrival.
+docs/vehicles.md gives the reasons and measured figures. The policy is an object the
+physical floor holds: it is given the routes, the floor's ``pools`` (idle vehicles per PP,
+FIFO) and ``demand`` lists (shared, kept up to date by the floor), and a ``send(vehicle,
+path)`` callback by which it orders a called vehicle to drive; it keeps ``incoming``
+(vehicles driving empty toward each PP), which the vehicles decrement on arrival
+(:meth:`FleetPolicy.arrived`). The floor runs :meth:`FleetPolicy.rebalance` once a step,
+after the step's dispatches.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any
 
-__all__ = ["CALL_RADIUS", "CALL_THRESHOLD", "DEMAND_RADIUS", "MOVE", "SMOOTHING", "FleetPolicy"]
+__all__ = ["CALL_RADIUS", "CALL_THRESHOLD", "DEMAND_RADIUS", "SMOOTHING", "FleetPolicy"]
 
 #: Shortfalls below this (vehicles) count as none: the demand is updated incrementally and
 #: carries rounding.
@@ -45,38 +50,64 @@ DEMAND_RADIUS = 2
 #: a route whose guidance flips sign every step asks for half a vehicle at each end instead
 #: of a whole one at each end in turn.
 SMOOTHING = 0.5
-#: The order a called vehicle receives: ``(MOVE, path)``.
-MOVE = object()
 
 
 class FleetPolicy:
-    """Targets, reserves and calls of the physical floor (a mixin of ``PhysicalFloor``)."""
+    """Targets, reserves and calls of the physical floor.
 
-    def start_policy(self, fleet: int) -> None:
-        """Set up the policy for ``fleet`` vehicles and start its per-step process."""
-        self.incoming = [0] * self.n  # vehicles driving empty toward each PP
+    Parameters
+    ----------
+    src, dst:
+        Per route, its source and destination PP (0-based).
+    longest:
+        Per route, its longest transit (whole steps).
+    pools:
+        Per PP, the idle vehicles parked there (the floor's FIFO queues, shared).
+    demand:
+        Per PP, the expected pick-ups per step under the latest guidance (the floor's list,
+        shared; :attr:`swarmsim.vehicles.floor.Floor.demand`).
+    fleet:
+        Number of vehicles.
+    send:
+        ``send(vehicle, path)``: order an idle vehicle (already taken out of its pool) to
+        drive empty along ``path`` (``(next PP, route)`` hops) and park at its end.
+    """
+
+    def __init__(
+        self,
+        src: Sequence[int],
+        dst: Sequence[int],
+        longest: Sequence[int],
+        pools: list[deque],
+        demand: list[float],
+        fleet: int,
+        send: Callable[[Any, tuple[tuple[int, int], ...]], None],
+    ) -> None:
+        self.n = n = len(pools)
+        self.pools, self.demand, self.send = pools, demand, send
+        self.incoming = [0] * n  # vehicles driving empty toward each PP
         # Neighbours of each PP: (other PP, route joining them), the route's own order.
-        self.neighbours: list[list[tuple[int, int]]] = [[] for _ in range(self.n)]
-        for e, (s, d) in enumerate(zip(self.src, self.dst, strict=True)):
+        self.neighbours: list[list[tuple[int, int]]] = [[] for _ in range(n)]
+        for e, (s, d) in enumerate(zip(src, dst, strict=True)):
             self.neighbours[s].append((d, e))
             self.neighbours[d].append((s, e))
-        self.callers = [self._caller_paths(k) for k in range(self.n)]
-        longest = self.transit_sizes()
+        self.callers = [self._caller_paths(k) for k in range(n)]
         # 1 + L_k: L_k the shortest transit of k's routes, the time the nearest called vehicle
         # needs to arrive.
         self.lead = [
-            1.0
-            + min((float(longest[e]) for e in self.out_routes[k] + self.in_routes[k]), default=0.0)
-            for k in range(self.n)
+            1.0 + min((float(longest[e]) for _j, e in self.neighbours[k]), default=0.0)
+            for k in range(n)
         ]
         self.dbar = [0.0] * self.n  # smoothed demand per PP (expected pick-ups per step)
         # Idle vehicles spread out while the fleet has room for it, so that a PP whose guidance
         # wakes up finds a vehicle: up to 1 + L_k per PP (one pick-up per step until a called
         # vehicle arrives), at most an equal share of the fleet.
-        share = fleet // self.n
+        share = fleet // n
         self.reserve = [min(lead, share) for lead in self.lead]
-        # Started after the route processes, so it runs after each step's dispatches.
-        self.env.process(self._rebalance())
+
+    def arrived(self, k: int) -> None:
+        """A vehicle that drove empty toward PP ``k`` (counted in :attr:`incoming`) is there."""
+        self.incoming[k] -= 1
 
     def unmet(self, k: int) -> float:
         """Shortfall of PP ``k`` (vehicles): its target ``D_k (1 + L_k)`` (smoothed demand
@@ -112,7 +143,7 @@ class FleetPolicy:
             return math.inf
         return self.reserve_short(j)
 
-    def _rebalance(self):
+    def rebalance(self) -> None:
         """After each step's dispatches: smooth the demand; every PP below target calls
         vehicles from the nearest PPs (at most :data:`DEMAND_RADIUS` routes away) that stay
         at or above target without them; then every PP below its reserve or its target calls
@@ -121,17 +152,15 @@ class FleetPolicy:
         not shuttle between the two passes."""
         unmet, reserve_short, idle_spare = self.unmet, self.reserve_short, self._idle_spare
         n = self.n
-        while True:
-            yield self.control_evt
-            dbar, demand = self.dbar, self.demand
-            for k in range(n):
-                dbar[k] += SMOOTHING * (demand[k] - dbar[k])
-            for k in range(n):
-                if unmet(k) > CALL_THRESHOLD:
-                    self._call(k, unmet, unmet, DEMAND_RADIUS)
-            for k in range(n):
-                if reserve_short(k) > CALL_THRESHOLD:
-                    self._call(k, reserve_short, idle_spare, CALL_RADIUS)
+        dbar, demand = self.dbar, self.demand
+        for k in range(n):
+            dbar[k] += SMOOTHING * (demand[k] - dbar[k])
+        for k in range(n):
+            if unmet(k) > CALL_THRESHOLD:
+                self._call(k, unmet, unmet, DEMAND_RADIUS)
+        for k in range(n):
+            if reserve_short(k) > CALL_THRESHOLD:
+                self._call(k, reserve_short, idle_spare, CALL_RADIUS)
 
     def _call(
         self,
@@ -149,9 +178,8 @@ class FleetPolicy:
             pool = pools[j]
             while pool and donor_short(j) <= DEMAND_EPS - 1.0:
                 v = pool.pop()
-                v.token += 1
                 self.incoming[k] += 1
-                v.wake.succeed((MOVE, path))
+                self.send(v, path)
                 if short(k) <= DEMAND_EPS:
                     return
 

@@ -170,6 +170,7 @@ class Floor:
             self.rt_ua = np.zeros((steps, self.m))
             self.rt_draw = np.zeros((steps, self.m))
         self.vehicles: Sequence[VehicleBase] = []
+        self.processed_events = 0
 
     # ------------------------------------------------------------------ mode hooks
     def level(self, row: int) -> float:  # pragma: no cover - abstract
@@ -307,15 +308,18 @@ class Floor:
             env.process(self._route(e))
         self.start_fleet()
         clock = env.process(self._clock())
-        env.run(until=clock)
+        # env.run(until=clock), counting the events processed (SimPy's public API has no
+        # counter): stop once the clock's end has been processed, as run(until=) does.
+        step = env.step
+        processed = 0
+        while clock.callbacks is not None:
+            step()
+            processed += 1
+        self.processed_events = processed
         end = float(self.steps)
         for v in self.vehicles:
             v.set_state(v.state, end, v.ax, v.ay, v.bx, v.by, v.route)
 
     def des_events(self) -> int:
-        """SimPy events processed so far (scheduled minus still queued)."""
-        env = self.env
-        try:
-            return next(env._eid) - len(env._queue)  # simpy 4.1 internals: event id counter, queue
-        except AttributeError:  # pragma: no cover - another simpy
-            return -1
+        """SimPy events processed by :meth:`run`."""
+        return self.processed_events

@@ -1,6 +1,7 @@
 """``mode = "physical"``: what a real floor does with the same guidance.
 
-* **Buffers** are ``simpy.Container`` s (capacity per buffer, unbounded by default); stock
+* **Buffers** are :class:`~swarmsim.vehicles.buffer.Buffer` s (capacity per buffer, unbounded
+  by default, a queue of blocked drops as ``simpy.Container``'s put queue); stock
   never goes negative. Production moves ``p = h (x_I - x_O)`` from the current levels (a
   convex combination, so it cannot empty a buffer below zero), cut where the receiving
   buffer is full. Exogenous outflows and negative disturbances take at most what is there,
@@ -32,7 +33,7 @@ from collections import deque
 from functools import partial
 
 from swarmsim.vehicles.buffer import Buffer
-from swarmsim.vehicles.fleet import MOVE, FleetPolicy
+from swarmsim.vehicles.fleet import FleetPolicy
 from swarmsim.vehicles.floor import (
     BLOCKED,
     BROKEN,
@@ -48,10 +49,12 @@ from swarmsim.vehicles.floor import (
 __all__ = ["PhysicalFloor"]
 
 #: Below this amount (units of material) a production or flow step is skipped
-#: (``simpy.Container`` rejects amounts <= 0).
+#: (a no-op transfer; the buffers take positive amounts).
 EPS = 1e-15
 BLOCK = 1024
 _BREAK = object()
+#: The order a vehicle called elsewhere receives: ``(_MOVE, path)``.
+_MOVE = object()
 
 
 class _Draws:
@@ -129,7 +132,7 @@ class _Vehicle(VehicleBase):
                 yield from self._repair(x, y, 0)
                 fl.park(self, self.at)
                 continue
-            if order[0] is MOVE:  # called by a PP that falls short
+            if order[0] is _MOVE:  # called by a PP that falls short
                 yield from self._relocate(self.at, order[1])
                 continue
             e, _a, dur, row, origin, dest, drop_row = order
@@ -154,7 +157,7 @@ class _Vehicle(VehicleBase):
             if env.now >= self.next_fail:  # failed while waiting at the full buffer
                 x, y = fl.pos[dest]
                 yield from self._repair(x, y, 0)
-            target = fl.next_stop(dest)
+            target = fl.policy.next_stop(dest)
             if target is None:
                 fl.park(self, dest)
             elif self.next_fail == math.inf:  # the empty leg, inlined (the common case)
@@ -179,7 +182,7 @@ class _Vehicle(VehicleBase):
                 if dur > 0:
                     yield env.timeout(dur)
                 row[7] = env.now
-                fl.incoming[j] -= 1
+                fl.policy.arrived(j)
                 fl.park(self, j)
             else:
                 yield from self._relocate(dest, ((target[0], target[1]),))
@@ -204,12 +207,13 @@ class _Vehicle(VehicleBase):
                 yield from self._travel(k, j, dur, S_EMPTY, e + 1)
             row[7] = env.now
             k = j
-        fl.incoming[k] -= 1
+        fl.policy.arrived(k)
         fl.park(self, k)
 
 
-class PhysicalFloor(FleetPolicy, Floor):
-    """See the module docstring."""
+class PhysicalFloor(Floor):
+    """See the module docstring. Its fleet policy is :attr:`policy`
+    (:class:`~swarmsim.vehicles.fleet.FleetPolicy`)."""
 
     def start_fleet(self) -> None:
         cfg = self.config
@@ -237,7 +241,22 @@ class PhysicalFloor(FleetPolicy, Floor):
             v = _Vehicle(self, vid, home)
             self.vehicles.append(v)
             self.park(v, home)
-        self.start_policy(fleet)
+        self.policy = FleetPolicy(
+            self.src, self.dst, self.transit_sizes(), self.pools, self.demand, fleet, self._send
+        )
+        # Started after the route processes, so it runs after each step's dispatches.
+        env.process(self._rebalance())
+
+    def _rebalance(self):
+        rebalance = self.policy.rebalance
+        while True:
+            yield self.control_evt
+            rebalance()
+
+    def _send(self, v: _Vehicle, path: tuple[tuple[int, int], ...]) -> None:
+        """The policy's order: idle vehicle ``v`` (out of its pool) drives along ``path``."""
+        v.token += 1
+        v.wake.succeed((_MOVE, path))
 
     def transit_sizes(self) -> list[int]:
         """Per route, the longest transit (whole steps)."""
