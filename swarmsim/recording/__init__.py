@@ -1,29 +1,25 @@
 """rerun recordings of swarmsim runs: the factory, the moving swarm, stocks and events.
 
-``record_run`` records one replicate from arrays and frames (what ``swarmsim run --rerun``
-uses); ``record_directory`` records from a results directory (``swarmsim rerun``).
+``record_run`` records one replicate from arrays and frames; ``record_directory`` records
+from a results directory (``swarmsim rerun``, and ``swarmsim run --rerun`` from memory).
 
-The names are loaded on first use (PEP 562): importing rerun takes about half a second,
-which ``import swarmsim`` and a ``swarmsim run`` without ``--rerun`` must not pay.
+Both are loaded on first use (PEP 562): they import rerun, which takes about half a second,
+and ``import swarmsim`` or a ``swarmsim run`` without ``--rerun`` must not pay for it.
 """
 
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+from typing import Any
+
+from swarmsim.recording.inputs import RecordingError
 
 __all__ = ["RecordingError", "record_directory", "record_run"]
 
 _HOMES = {
-    "RecordingError": "swarmsim.recording.inputs",
     "record_directory": "swarmsim.recording.directory",
     "record_run": "swarmsim.recording.record",
 }
-
-if TYPE_CHECKING:
-    from swarmsim.recording.directory import record_directory
-    from swarmsim.recording.inputs import RecordingError
-    from swarmsim.recording.record import record_run
 
 
 def __getattr__(name: str) -> Any:
@@ -32,7 +28,3 @@ def __getattr__(name: str) -> Any:
         globals()[name] = value  # once loaded, an ordinary module attribute
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))

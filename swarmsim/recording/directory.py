@@ -25,12 +25,7 @@ import pyarrow.parquet as pq
 
 from swarmsim.errors import ScenarioError
 from swarmsim.factory.factory import Factory
-from swarmsim.recording.inputs import (
-    RESULT_TABLES,
-    RecordingError,
-    check_rrd_target,
-    disturbance_events,
-)
+from swarmsim.recording.inputs import EVENT_COLUMNS, RESULT_TABLES, RecordingError, check_rrd_target
 from swarmsim.recording.motion import VehicleTracks
 from swarmsim.recording.record import record_run
 from swarmsim.scenario.builtin import resolve_scenario
@@ -55,17 +50,16 @@ def record_directory(
     """Record replicate ``replicate`` of the run in ``result_dir`` to ``rrd_path``.
 
     ``scenario``, the run's scenario when the caller has it, stands for ``scenario.toml``
-    (its factory and its disturbances). ``tables`` maps result
-    file names without ``.parquet`` (:data:`RESULT_TABLES`: ``trajectories``, ``routes``,
-    ``positions``, ``segments``, ``trips``, ``events``) to frames already in memory, e.g.
-    the ``result.tables()`` that ``swarmsim run`` has just written: those files are then
-    not read back (``None`` for a table the run does not have: the file is not looked for
-    either). ``vehicle_tracks`` are vehicle positions already sampled at the recording's
-    ticks (see :func:`record_run`); ``segments.parquet`` is then not read. ``summary`` is the content of ``summary.json``
-    when the caller has it: with it, ``scenario`` and every table the recording draws given,
-    nothing is read from ``result_dir``, which need not exist yet (``swarmsim run --rerun``
-    records from memory). Sim time per step is ``summary["step_seconds"]``
-    when the summary has it, else 1 s.
+    (its factory and its disturbances). ``tables`` maps result file names without
+    ``.parquet`` (:data:`RESULT_TABLES`) to frames already in memory, e.g. the
+    ``result.tables()`` that ``swarmsim run`` has just written: those files are then not read
+    back (``None`` for a table the run does not have: the file is not looked for either).
+    ``vehicle_tracks`` are vehicle positions already sampled at the recording's ticks (see
+    :func:`record_run`); ``segments.parquet`` is then not read. ``summary`` is the content of
+    ``summary.json`` when the caller has it: with it, ``scenario`` and every table the
+    recording draws given, nothing is read from ``result_dir`` (``swarmsim run --rerun``
+    records from memory). Sim time per step is ``summary["step_seconds"]`` when the summary
+    has it, else 1 s.
     """
     check_rrd_target(rrd_path, "record_directory", "rrd_path")  # before reading anything
     root = Path(result_dir)
@@ -313,21 +307,17 @@ def _with_disturbances(
     the last step, e.g. of a run shortened with ``--steps``, are left out)."""
     if events is not None and (events["kind"].astype(str) == "disturbance").any():
         return events
-    dist = [
-        {
-            "step": d.step,
-            "pp": scenario.factory.pp_ids[d.pp],
-            "buffer": d.buffer,
-            "amount": d.amount,
-        }
+    rows = [
+        (
+            float(d.step),
+            "disturbance",
+            f"disturbance: {d.amount:+g} units at PP "
+            f"{scenario.factory.pp_ids[d.pp]} {d.buffer} buffer",
+        )
         for d in (scenario.disturbances if scenario is not None else ())
         if 0 <= d.step <= steps
     ]
-    if not dist:
+    if not rows:
         return events
-    extra = disturbance_events(dist)
-    return (
-        extra
-        if events is None
-        else pd.concat([events[["time", "kind", "text"]], extra], ignore_index=True)
-    )
+    extra = pd.DataFrame(rows, columns=list(EVENT_COLUMNS))
+    return extra if events is None else pd.concat([events[list(EVENT_COLUMNS)], extra])

@@ -8,7 +8,7 @@ Every check raises :class:`RecordingError` naming the source (a file or argument
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,6 @@ __all__ = [
     "check_levels",
     "check_rrd_target",
     "check_samples_per_step",
-    "disturbance_events",
     "event_rows",
     "lost_dispatch_events",
     "route_arrays",
@@ -157,20 +156,6 @@ def route_arrays(frame: pd.DataFrame, steps: int, n_routes: int) -> tuple[np.nda
     u_c[step, route - 1] = frame["u_c"].to_numpy(dtype=float)
     u_a[step, route - 1] = frame["u_a"].to_numpy(dtype=float)
     return u_c, u_a
-
-
-def disturbance_events(disturbances: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
-    """An events frame from scenario ``[[disturbances]]`` tables (``step``, ``pp`` 1-based,
-    ``buffer``, ``amount``), e.g. when a run wrote no ``events.parquet``."""
-    rows = [
-        {
-            "time": float(d["step"]),
-            "kind": "disturbance",
-            "text": f"disturbance: {float(d['amount']):+g} units at PP {d['pp']} {d['buffer']} buffer",
-        }
-        for d in disturbances
-    ]
-    return pd.DataFrame(rows, columns=list(EVENT_COLUMNS))
 
 
 def lost_dispatch_events(trips: pd.DataFrame) -> pd.DataFrame:
