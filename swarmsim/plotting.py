@@ -26,11 +26,13 @@ __all__ = [
     "delay_words",
     "design_words",
     "figure_levels",
+    "figure_of_run",
     "mark_disturbances",
     "plot_ensemble",
     "plot_realization",
     "png_bytes",
     "pp_colours",
+    "run_title",
 ]
 
 #: Resolution of every PNG swarmsim writes, dots per inch.
@@ -279,3 +281,31 @@ def png_bytes(fig: Figure) -> bytes:
     finally:
         plt.close(fig)
     return buf.getvalue()
+
+
+def run_title(summary: dict) -> str:
+    """The title of a run's figure from its ``summary.json`` content: scenario, model and the
+    design in words (empty without a summary)."""
+    if not summary:
+        return ""
+    words = design_words(
+        summary.get("design", {}),
+        delay_kind=summary.get("delay_kind", "fixed"),
+        delay_range=summary.get("delay_range"),
+    )
+    return f"{summary.get('scenario', '')}: {summary.get('model', '')} model, {words}"
+
+
+def figure_of_run(
+    levels: np.ndarray,
+    summary: dict,
+    *,
+    disturbances: Sequence[Any] = (),
+    replicate: int = 0,
+) -> Figure:
+    """The figure of one run, as ``swarmsim plot DIR`` and ``result.plot()`` draw it:
+    :func:`figure_levels` of its ``(R, T+1, 2N)`` levels (units of material), titled by
+    :func:`run_title`, each of ``disturbances`` marked."""
+    return figure_levels(
+        levels, replicate=replicate, title=run_title(summary), disturbances=disturbances
+    )

@@ -237,6 +237,12 @@ class CheckReport:
         return 1 if self.violated else 0
 
     @property
+    def ok(self) -> bool:
+        """True when no applicable check is violated (``exit_status`` 0; in strict mode the
+        extra robustness checks count too). Not a certificate: see :attr:`certified_by`."""
+        return self.exit_status == 0
+
+    @property
     def verdict(self) -> str:
         """Verdict of the proposition checks (not of the self-checks or the extra ones)."""
         return _verdict_of(self.propositions)

@@ -4,12 +4,18 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
+from swarmsim.views import levels_dataarray, levels_figure, summary_header
+
+if TYPE_CHECKING:
+    import xarray
+    from matplotlib.figure import Figure
 
 __all__ = ["BATCH_ROWS", "AggregateResult", "levels_frame"]
 
@@ -109,13 +115,64 @@ class AggregateResult:
         :meth:`trajectory_batches`, so that writing needs memory for one batch, not all."""
         return {"trajectories": self.trajectory_batches(), "routes": self.routes_frame()}
 
+    def to_pandas(self) -> pd.DataFrame:
+        """The tidy trajectories table, as ``trajectories.parquet`` of ``swarmsim run`` holds it.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``replicate`` (int32, from 0), ``step`` (int32, control steps ``0..T``),
+            ``pp`` (int32, PP ids ``1..N``), ``buffer`` (categorical ``input``/``output``),
+            ``level`` (float64, units of material); rows by replicate, step, PP, buffer.
+        """
+        return self.trajectories()
+
+    def to_xarray(self) -> xarray.DataArray:
+        """The stock levels as an ``xarray.DataArray`` (units of material).
+
+        Returns
+        -------
+        xarray.DataArray
+            Dims ``("replicate", "step", "pp", "buffer")`` with coordinates replicate
+            ``0..R-1``, step ``0..T``, pp ``1..N``, buffer ``input``/``output``; ``attrs``
+            hold the design block of ``summary.json`` and ``scenario``, ``model``, ``seed``,
+            ``units``.
+        """
+        return levels_dataarray(self)
+
+    def plot(self, replicate: int = 0) -> Figure:
+        """The figure ``swarmsim plot`` draws for this run: replicate ``replicate`` on the
+        left, the ensemble mean with its 5-95% band on the right.
+
+        Parameters
+        ----------
+        replicate : int
+            The realization drawn on the left (default 0).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        return levels_figure(self, replicate)
+
     def summary(self) -> dict:
+        """The content of ``summary.json`` as ``swarmsim run`` writes it.
+
+        Returns
+        -------
+        dict
+            ``scenario``, ``source``, ``model``, ``replicates``, ``seed``, ``steps``, ``wall_s``
+            (seconds of simulation), ``design`` (the design block), then ``delay_kind``
+            (``delay_range`` for drawn delays), ``mass_balance_max_error`` and
+            ``in_transit_final_mean`` (units of material) and ``backend``.
+        """
         err = np.abs(self.mass_balance_error()).max()
         tr = self.scenario.transport
         # design.delays holds one delay per route; for per-trip draws that is the upper bound
         # the design was made for, so the range the simulator drew from is reported beside it.
         drawn = {} if tr.kind == "fixed" else {"delay_range": [int(tr.low), int(tr.high)]}
         return {
+            **summary_header(self),
             "delay_kind": tr.kind,
             **drawn,
             "mass_balance_max_error": float(err),

@@ -29,8 +29,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def select_headless_backend() -> None:
+    """The command draws into files, never windows: matplotlib's Agg backend, whatever the
+    environment asks for. The library never selects a backend (a notebook keeps its own);
+    this is the command's choice, made before anything imports matplotlib when possible."""
+    os.environ["MPLBACKEND"] = "Agg"
+    matplotlib = sys.modules.get("matplotlib")
+    if matplotlib is not None:  # already imported (main() called from Python)
+        matplotlib.use("Agg")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     signals.raise_on_sigterm()  # `kill PID` cleans up as Ctrl-C does
+    select_headless_backend()
     try:
         # inside the try: importing the subcommands takes most of a second (Ctrl-C then too)
         args = build_parser().parse_args(argv)

@@ -47,19 +47,13 @@ def levels_from_frame(frame: pd.DataFrame) -> np.ndarray:
 def _title_and_disturbances(directory: Path) -> tuple[str, tuple]:
     """The figure's title (scenario, model, the design in words) from ``summary.json`` and the
     disturbances to mark from ``scenario.toml``; what a directory lacks is left out."""
-    from swarmsim.plotting import design_words
+    from swarmsim.plotting import run_title  # result.plot() titles its figure the same way
     from swarmsim.scenario import load_scenario
 
     title, disturbances = "", ()
     summary = directory / "summary.json"
     if summary.is_file():
-        s = json.loads(summary.read_text())
-        words = design_words(
-            s.get("design", {}),
-            delay_kind=s.get("delay_kind", "fixed"),
-            delay_range=s.get("delay_range"),
-        )
-        title = f"{s.get('scenario', '')}: {s.get('model', '')} model, {words}"
+        title = run_title(json.loads(summary.read_text()))
     scenario = directory / "scenario.toml"
     if scenario.is_file():
         disturbances = load_scenario(scenario).disturbances

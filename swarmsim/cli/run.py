@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import time
 from pathlib import Path
 
 from swarmsim import results_dir
@@ -139,31 +138,22 @@ def _check_memory(replicates: int, steps: int, buffers: int) -> None:
 
 
 def simulate(args: argparse.Namespace, scenario, update):
-    """Run the chosen model; returns its result object."""
-    steps = scenario.steps if args.steps is None else args.steps
-    seed = scenario.seed if args.seed is None else args.seed
+    """Run the chosen model through the flat API (:func:`swarmsim.api.simulate`, so that
+    a notebook and this command give the same numbers); returns its result object."""
+    from swarmsim.api import simulate
+
     detail = sorted(set(args.detail) | ({args.replicate} if args.rerun else set()))
-    if args.model == "aggregate":
-        from swarmsim.aggregate import simulate_aggregate
-
-        return simulate_aggregate(
-            scenario, args.replicates, seed, steps, detail=detail, progress=update
-        )
-    from swarmsim.vehicles import VehicleConfig, simulate_vehicles
-
-    config = VehicleConfig.from_table(
-        scenario.vehicles, source=scenario.source, factory=scenario.factory
-    )
-    return simulate_vehicles(
+    vehicle = args.model == "vehicle"
+    return simulate(
         scenario,
-        replicates=args.replicates,
-        seed=seed,
-        steps=steps,
-        config=config,
+        args.replicates,
+        args.seed,
+        args.steps,
+        model=args.model,
         mode=args.mode,
         fleet=args.fleet,
-        detail=tuple(detail),
-        workers=args.workers,
+        detail=detail,
+        workers=args.workers if vehicle else None,
         progress=update,
     )
 
@@ -184,24 +174,11 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, scenario, out: Path) -> int:
     steps = scenario.steps if args.steps is None else args.steps
-    seed = scenario.seed if args.seed is None else args.seed
-    t0 = time.perf_counter()
     with progress_bar(
         args.replicates * steps, f"{scenario.name} ({args.model})", args.quiet
     ) as update:
         result = simulate(args, scenario, update)
-    wall = time.perf_counter() - t0
-    summary = {
-        "scenario": scenario.name,
-        "source": scenario.source,
-        "model": result.model,
-        "replicates": args.replicates,
-        "seed": seed,
-        "steps": steps,
-        "wall_s": wall,
-        "design": result.design.to_dict(),
-        **result.summary(),
-    }
+    summary = result.summary()  # summary.json is what result.summary() gives a notebook
     # The aggregate model's trajectories are written block by block: as one tidy frame
     # they would take about three times the memory of the levels.
     tables = getattr(result, "batched_tables", result.tables)()

@@ -166,6 +166,7 @@ def parse_scenario(table: Mapping[str, Any], source: str, path: Path | None = No
         vehicles=vehicles,
         source=source,
         path=None if path is None else Path(path),
+        raw=copy.deepcopy(dict(table)),  # the one source of truth with_overrides edits
     )
 
 

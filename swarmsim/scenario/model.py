@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from swarmsim.control.spec import ControlSpec
+from swarmsim.errors import SwarmsimError
 from swarmsim.factory.factory import Factory
+
+if TYPE_CHECKING:
+    from swarmsim.vehicles.config import VehicleConfig
 
 __all__ = ["BUFFERS", "DELAY_KINDS", "Disturbance", "Flow", "Scenario", "TransportSpec"]
 
@@ -89,6 +94,11 @@ class Scenario:
         The raw ``[vehicles]`` table (validated by the vehicle level).
     source:
         Where the scenario came from (file path or ``<builtin:...>``), used in messages.
+    path:
+        The file it was read from (None when it was built in memory or overridden).
+    raw:
+        The raw TOML table every other field was validated from (empty for a scenario
+        built field by field); :meth:`with_overrides` edits it and validates it again.
     """
 
     name: str
@@ -103,6 +113,62 @@ class Scenario:
     vehicles: dict[str, Any] = field(default_factory=dict)
     source: str = "<memory>"
     path: Path | None = None
+    raw: Mapping[str, Any] = field(default_factory=dict, repr=False)
+
+    #: Appended to ``source`` by :meth:`with_overrides`, so messages say where a value came from.
+    OVERRIDDEN = " (with overrides)"
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> Scenario:
+        """A new scenario: this one with the dotted keys of ``overrides`` set.
+
+        Parameters
+        ----------
+        overrides : mapping of str to value
+            Dotted keys as in error messages, e.g. ``{"control.gain": 0.5,
+            "transport.delay": 3, "flows[1].rate": 0.1, "vehicles.fleet": 20}`` (list indices
+            are 1-based); values in the file's units (steps, units of material, ...). ``None``
+            removes a key (e.g. ``"control.nominal_delay": None`` when changing the law).
+
+        Returns
+        -------
+        Scenario
+            Validated from the edited raw table by the same loader as a file, so every
+            derived field follows (``factory.route_delays`` with ``transport.delay``, the
+            drawn delays with ``seed``, ...) and the ``[vehicles]`` table is checked by the
+            vehicle level, as ``swarmsim run`` checks a file's.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the source (``<file> (with overrides)``), the dotted key, the value and
+            what is allowed, exactly as for the same line in a file.
+        """
+        from swarmsim.scenario.loader import parse_scenario  # the loader imports this module
+        from swarmsim.scenario.overrides import apply_overrides
+
+        if not self.raw:
+            raise SwarmsimError(
+                f"{self.source}: with_overrides needs a scenario read by load_scenario or "
+                "parse_scenario (this one was built field by field and has no raw table)"
+            )
+        source = (
+            self.source if self.source.endswith(self.OVERRIDDEN) else self.source + self.OVERRIDDEN
+        )
+        scenario = parse_scenario(apply_overrides(self.raw, overrides, source), source)
+        scenario.vehicle_config()
+        return scenario
+
+    def vehicle_config(self) -> VehicleConfig:
+        """The ``[vehicles]`` table validated by the vehicle level (a
+        :class:`~swarmsim.vehicles.VehicleConfig`; defaults where the table is silent).
+
+        Raises :class:`ScenarioError` naming the dotted key (``vehicles.fleet``) when the
+        table has a bad key or value.
+        """
+        # imported here: the vehicle level sits above the scenario layer and imports it
+        from swarmsim.vehicles.config import VehicleConfig
+
+        return VehicleConfig.from_table(self.vehicles, source=self.source, factory=self.factory)
 
     def run_parameters(
         self, seed: int | None, steps: int | None, replicates: int

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -19,6 +20,11 @@ from swarmsim.vehicles.positions import (
     segments_frame,
 )
 from swarmsim.vehicles.replicate import REASONS, ReplicateRun
+from swarmsim.views import levels_dataarray, levels_figure, summary_header
+
+if TYPE_CHECKING:
+    import xarray
+    from matplotlib.figure import Figure
 
 __all__ = ["VehicleResult"]
 
@@ -200,9 +206,49 @@ class VehicleResult:
             "events": self.events(),
         }
 
+    def to_pandas(self) -> pd.DataFrame:
+        """The tidy trajectories table, as ``trajectories.parquet`` of ``swarmsim run --model
+        vehicle`` holds it: ``replicate``, ``step`` (control steps), ``pp`` (ids ``1..N``),
+        ``buffer`` (``input``/``output``), ``level`` (units of material).
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
+        return self.trajectories()
+
+    def to_xarray(self) -> xarray.DataArray:
+        """The stock levels at every control step as an ``xarray.DataArray`` (units of
+        material), dims ``("replicate", "step", "pp", "buffer")``, attrs the design block and
+        ``scenario``, ``model``, ``seed``, ``units``.
+
+        Returns
+        -------
+        xarray.DataArray
+        """
+        return levels_dataarray(self)
+
+    def plot(self, replicate: int = 0) -> Figure:
+        """The figure ``swarmsim plot`` draws for this run (replicate ``replicate`` and the
+        ensemble).
+
+        Parameters
+        ----------
+        replicate : int
+            The realization drawn on the left (default 0).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        return levels_figure(self, replicate)
+
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict:
-        """JSON-ready figures of the run (means per replicate unless said otherwise)."""
+        """The content of ``summary.json`` as ``swarmsim run --model vehicle`` writes it: the
+        run's header (``scenario``, ``source``, ``model``, ``replicates``, ``seed``, ``steps``,
+        ``wall_s`` in seconds, ``design``), then the vehicle figures (means per replicate
+        unless said otherwise)."""
         r, t = self.replicates, self.steps
         counts = {k: int(sum(run.counts[k] for run in self.runs)) for k in self.runs[0].counts}
         fleet = self.runs[0].fleet
@@ -223,6 +269,7 @@ class VehicleResult:
         }
         err = np.abs(self.ledger_error()).max()
         return {
+            **summary_header(self),
             "mode": self.mode,
             "fleet": int(fleet),
             "fleet_requested": self.fleet_requested,

@@ -1,0 +1,107 @@
+"""What every run result offers, whichever model made it: the summary's header, the stock
+levels as a labelled array and the ``swarmsim plot`` figure.
+
+:class:`~swarmsim.aggregate.AggregateResult` and :class:`~swarmsim.vehicles.VehicleResult` call
+these, so the two models' results look the same to a user. xarray and matplotlib are imported
+only when a DataArray or a figure is asked for.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import xarray
+    from matplotlib.figure import Figure
+
+    from swarmsim.scenario.model import Scenario
+    from swarmsim.theory.design import Design
+
+__all__ = ["LEVEL_UNITS", "RunResult", "levels_dataarray", "levels_figure", "summary_header"]
+
+#: Units of every stock level and amount of material.
+LEVEL_UNITS = "units of material"
+
+
+class RunResult(Protocol):
+    """The attributes of a run's result the views read."""
+
+    scenario: Scenario
+    design: Design
+    seed: int
+    levels: np.ndarray
+    model: str
+    wall_s: float
+
+    @property
+    def replicates(self) -> int: ...
+
+    @property
+    def steps(self) -> int: ...
+
+    def summary(self) -> dict[str, Any]: ...
+
+
+def summary_header(result: RunResult) -> dict[str, Any]:
+    """The first keys of ``summary.json``: what was run (scenario, model, replicates, seed,
+    steps), the wall time of the simulation (seconds) and the design block."""
+    sc = result.scenario
+    return {
+        "scenario": sc.name,
+        "source": sc.source,
+        "model": result.model,
+        "replicates": result.replicates,
+        "seed": int(result.seed),
+        "steps": result.steps,
+        "wall_s": float(result.wall_s),
+        "design": result.design.to_dict(),
+    }
+
+
+def levels_dataarray(result: RunResult) -> xarray.DataArray:
+    """The ``(R, T+1, 2N)`` levels as a DataArray with dims ``("replicate", "step", "pp",
+    "buffer")``: coordinates replicate ``0..R-1``, step ``0..T`` (control steps), pp the PP ids
+    ``1..N``, buffer ``"input", "output"``; attrs: the design block (as in ``summary.json``)
+    and ``scenario``, ``model``, ``seed``, ``units``."""
+    import xarray as xr
+
+    r, t1, nb = result.levels.shape
+    n = nb // 2
+    attrs = {
+        **result.design.to_dict(),
+        "scenario": result.scenario.name,
+        "model": result.model,
+        "seed": int(result.seed),
+        "units": LEVEL_UNITS,
+    }
+    return xr.DataArray(
+        np.asarray(result.levels).reshape(r, t1, n, 2),
+        dims=("replicate", "step", "pp", "buffer"),
+        coords={
+            "replicate": np.arange(r),
+            "step": np.arange(t1),
+            "pp": np.asarray(result.scenario.factory.pp_ids, dtype=np.int64)[:n],
+            "buffer": ["input", "output"],
+        },
+        name="level",
+        attrs=attrs,
+    )
+
+
+def levels_figure(result: RunResult, replicate: int = 0) -> Figure:
+    """The figure ``swarmsim plot`` draws of this run's results directory (one realization
+    and the ensemble), made by the same function from the same levels and summary."""
+    from swarmsim.plotting import figure_of_run
+
+    if not 0 <= replicate < result.replicates:
+        raise ValueError(
+            f"replicate = {replicate}: this run has replicates 0..{result.replicates - 1}"
+        )
+    return figure_of_run(
+        np.asarray(result.levels),
+        result.summary(),
+        disturbances=result.scenario.disturbances,
+        replicate=replicate,
+    )
