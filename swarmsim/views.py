@@ -41,6 +41,9 @@ class RunResult(Protocol):
     @property
     def steps(self) -> int: ...
 
+    @property
+    def replicate_index(self) -> np.ndarray: ...
+
     def summary(self) -> dict[str, Any]: ...
 
 
@@ -80,7 +83,7 @@ def levels_dataarray(result: RunResult) -> xarray.DataArray:
         np.asarray(result.levels).reshape(r, t1, n, 2),
         dims=("replicate", "step", "pp", "buffer"),
         coords={
-            "replicate": np.arange(r),
+            "replicate": np.asarray(result.replicate_index, dtype=np.int64),
             "step": np.arange(t1),
             "pp": np.asarray(result.scenario.factory.pp_ids, dtype=np.int64)[:n],
             "buffer": ["input", "output"],

@@ -312,3 +312,13 @@ def test_the_library_never_selects_a_matplotlib_backend():
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
+
+
+def test_a_chunk_keeps_the_ensembles_replicate_numbers():
+    from swarmsim.aggregate import simulate_aggregate
+
+    sc = ss.load_scenario("paper/case-1")
+    whole = ss.simulate(sc, replicates=5, seed=3, steps=30).to_xarray()
+    chunk = simulate_aggregate(sc, 2, 3, 30, first_replicate=3).to_xarray()
+    assert chunk.coords["replicate"].values.tolist() == [3, 4]
+    np.testing.assert_array_equal(chunk.values, whole.sel(replicate=[3, 4]).values)

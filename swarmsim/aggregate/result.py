@@ -69,6 +69,11 @@ class AggregateResult:
         return int(self.levels.shape[0])
 
     @property
+    def replicate_index(self) -> np.ndarray:
+        """``(R,)`` ensemble indices of the replicates (from ``first_replicate``)."""
+        return np.arange(self.first_replicate, self.first_replicate + self.replicates)
+
+    @property
     def steps(self) -> int:
         return int(self.levels.shape[1] - 1)
 

@@ -66,6 +66,11 @@ class VehicleResult:
         return int(self.levels.shape[0])
 
     @property
+    def replicate_index(self) -> np.ndarray:
+        """``(R,)`` ensemble indices of the replicates (a chunk does not start at 0)."""
+        return np.array([run.replicate for run in self.runs], dtype=np.int64)
+
+    @property
     def mode(self) -> str:
         return self.config.mode
 
