@@ -258,6 +258,7 @@ def compare(
     mode: str | None = None,
     steps: int | None = None,
     ks_steps: Sequence[int] | None = None,
+    tol: float | None = None,
 ) -> Comparison:
     """The vehicle level against the aggregate model (``swarmsim compare`` without the
     physical sweep).
@@ -276,14 +277,18 @@ def compare(
         Control steps T (default: the scenario's).
     ks_steps : sequence of int, optional
         Steps of the two-sample KS tests (default 50, 150, 300; later ones are clipped to T).
+    tol : float, optional
+        The verdict's tolerance, units of material (default 0.5, as ``swarmsim compare``).
 
     Returns
     -------
     Comparison
-        ``.verdict`` (``agrees`` or ``departs``), ``.reason``, ``.max_smd`` (largest |SMD|),
-        ``.ks`` and ``.bands`` (pandas tables), ``.to_dict()`` (``compare.json``).
+        ``.verdict`` (``predicts`` when the mean |difference| of the ensemble-mean levels
+        is at most ``tol``, else ``departs``), ``.reason``, ``.detectable``, ``.max_smd``
+        (largest |SMD|), ``.ks`` and ``.bands`` (pandas tables), ``.to_dict()``
+        (``compare.json``).
     """
-    from swarmsim.analysis.compare import KS_STEPS, compare_models
+    from swarmsim.analysis.compare import KS_STEPS, PREDICT_TOL, compare_models
 
     if replicates < 2:
         raise ValueError(f"replicates = {replicates}: must be >= 2 (two-sample tests need two)")
@@ -295,4 +300,5 @@ def compare(
         mode=mode,
         steps=steps,
         ks_steps=KS_STEPS if ks_steps is None else tuple(ks_steps),
+        tol=PREDICT_TOL if tol is None else tol,
     )

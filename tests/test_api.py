@@ -256,7 +256,10 @@ def test_check_report_ok_results_and_table():
 def test_compare_returns_a_comparison():
     cmp = ss.compare("paper/case-2-3", replicates=20, steps=60, ks_steps=[30, 60])
     assert isinstance(cmp, ss.Comparison)
-    assert cmp.verdict in ("agrees", "departs") and cmp.to_dict()["replicates"] == [20, 20]
+    assert cmp.to_dict()["replicates"] == [20, 20]
+    assert cmp.predicts == (cmp.mean_abs_mean_difference <= 0.5)
+    strict = ss.compare("paper/case-2-3", replicates=20, steps=60, ks_steps=[30], tol=1e-9)
+    assert strict.verdict == "departs"  # two ensembles never agree to 1e-9 units
     with pytest.raises(ValueError, match="replicates = 1"):
         ss.compare("paper/case-2-3", replicates=1)
 
