@@ -23,6 +23,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 from scipy import stats
 
 from swarmsim.aggregate import simulate_aggregate
@@ -36,8 +37,10 @@ __all__ = [
     "PREDICT_TOL",
     "SMD_LARGE",
     "Comparison",
+    "bands_figure",
     "compare_levels",
     "compare_models",
+    "verdict_of",
 ]
 
 #: The aggregate model predicts the vehicle level when the ensemble-mean levels differ by at most
@@ -148,7 +151,7 @@ class Comparison:
 
     def figure(self) -> bytes:
         """Per buffer: both ensembles' mean and 5-95% band over time (PNG bytes)."""
-        return _bands_figure(self)
+        return png_bytes(bands_figure(self))
 
 
 def verdict_of(mean_abs_difference: float, tol: float) -> str:
@@ -322,7 +325,9 @@ def compare_models(
     return cmp
 
 
-def _bands_figure(cmp: Comparison) -> bytes:
+def bands_figure(cmp: Comparison) -> Figure:
+    """One panel per buffer: both ensembles' mean and 5-95% band over time, the disturbances
+    marked, the verdict and its numbers in the title."""
     nb = int(cmp.bands["pp"].max()) * 2
     cols = min(4, nb)
     rows = int(np.ceil(nb / cols))
@@ -368,4 +373,4 @@ def _bands_figure(cmp: Comparison) -> bytes:
         f"{cmp.max_smd:.2f}; R = {cmp.replicates[0]} vs {cmp.replicates[1]})",
         fontsize=11,
     )
-    return png_bytes(fig)
+    return fig

@@ -12,6 +12,7 @@ text of report.md is built from the results by :mod:`analysis.paper_report`.
 
 from __future__ import annotations
 
+import textwrap
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -54,6 +55,8 @@ CASES = {
 }
 #: Figure file stem -> its number in the paper.
 FIGURES = {"fig9": "Fig. 9", "fig10": "Fig. 10", "fig11": "Fig. 11"}
+#: Characters per line of a panel title (a panel is 5 inches wide at 9 pt).
+TITLE_WIDTH = 58
 #: Random states per drift check in the report's check summary.
 CHECK_RANDOM_STATES = 2000
 #: Metrics of table1.csv reported as means with a t interval, in column order.
@@ -198,61 +201,75 @@ def _case_metrics(
 
 def paper_figure(name: str, runs: dict[str, CaseRun], levels: dict[str, np.ndarray]) -> Figure:
     """The figure ``name`` (a key of :data:`FIGURES`) of the cases in ``runs`` that belong to
-    it: one column per case; rows: one realization (replicate 0) and the ensemble mean with its
-    5-95% band, each for the input and the output buffers. Titles give each case's design in
-    words, dotted lines mark the disturbances."""
+    it: one realization (replicate 0) and the ensemble mean with its 5-95% band, each for the
+    input and the output buffers. Several cases: one column per case, those four panels as
+    rows, each column headed by its case's design in words; one case: the four panels in two
+    rows (input, output) and two columns, the design in the title. Dotted lines mark the
+    disturbances."""
     cases = [c for c in runs if CASES[c][0] == name]
     k = len(cases)
+    single = k == 1
     fig, axes = plt.subplots(
-        4,
-        k,
-        figsize=(5.0 * k + 1.6, 12.5),
+        2 if single else 4,
+        2 if single else k,
+        figsize=(12.6, 8.2) if single else (5.0 * k + 1.6, 12.5),
         sharex=True,
         sharey=True,
         squeeze=False,
         layout="constrained",
     )
+
+    def panel_axes(part: int, b: int, j: int):
+        """part 0: the realization, 1: the ensemble; b 0: inputs, 1: outputs; j: the case."""
+        return axes[b, part] if single else axes[2 * part + b, j]
+
     band = f"{int(BAND[0] * 100)}-{int(BAND[1] * 100)}%"
+    heads = []
     for j, case in enumerate(cases):
         lv, run = levels[case], runs[case]
         panel = CASES[case][1]
         tag = f"({panel}) " if panel else ""
-        head = f"{tag}case {case}: {run.words}"
+        # Drawn delays make the design long: wrapped so that neighbouring titles never overlap.
+        # " = " kept together (no-break spaces): a line never ends in "d =".
+        words = run.words.replace(" = ", "\u00a0=\u00a0")
+        head = textwrap.fill(f"{tag}case {case}: {words}", width=TITLE_WIDTH)
+        heads.append(head)
         dist = run.scenario.disturbances
         for b, kind in enumerate(("input", "output")):
             # The design heads its column; the rows say what they show.
             real = f"one realization (replicate 0), {kind} buffers"
             plot_realization(
-                axes[b, j],
+                panel_axes(0, b, j),
                 lv[0],
                 legend=False,
-                title=f"{head}\n{real}" if b == 0 else real,
+                title=f"{head}\n{real}" if b == 0 and not single else real,
                 disturbances=dist,
                 buffers=kind,
                 annotate=b == 0,
             )
             plot_ensemble(
-                axes[2 + b, j],
+                panel_axes(1, b, j),
                 lv,
                 legend=False,
                 title=f"ensemble mean and {band} band (R = {lv.shape[0]}), {kind} buffers",
                 disturbances=dist,
                 buffers=kind,
-                annotate=False,
+                annotate=single and b == 0,
             )
-        for ax in axes[:, j]:
-            ax.set_xlim(0, lv.shape[1] - 1)
     for ax in axes.ravel():
+        ax.set_xlim(0, levels[cases[0]].shape[1] - 1)
         ax.label_outer()
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(
         handles, labels, loc="outside right center", fontsize=8, title="PP", title_fontsize=8
     )
     r = levels[cases[0]].shape[0]
-    fig.suptitle(
-        f"{FIGURES[name]}: {'case' if k == 1 else 'cases'} {', '.join(cases)}, stock levels "
-        f"(R = {r} replicates per case)"
-    )
+    if single:
+        fig.suptitle(f"{FIGURES[name]}: {' '.join(heads[0].split())} (R = {r} replicates)")
+    else:
+        fig.suptitle(
+            f"{FIGURES[name]}: cases {', '.join(cases)}, stock levels (R = {r} replicates per case)"
+        )
     return fig
 
 

@@ -299,10 +299,10 @@ def _figures(res: PaperResult) -> list[str]:
         )
         parts.append(f"{name}.png ({label}: {panels})")
     return [
-        f"{'; '.join(parts)}. One column per case; rows: one realization (replicate 0) and the "
-        "ensemble mean with its 5-95% band, each for the input buffers and for the output "
-        "buffers; one colour per PP; a dotted line at each disturbance. table1.csv holds every "
-        "metric with its interval.",
+        f"{'; '.join(parts)}. For each case: one realization (replicate 0) and the ensemble "
+        "mean with its 5-95% band, each for the input buffers and for the output buffers (one "
+        "column per case where a figure has several); one colour per PP; a dotted line at each "
+        "disturbance. table1.csv holds every metric with its interval.",
     ]
 
 

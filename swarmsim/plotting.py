@@ -80,6 +80,8 @@ def delay_words(
         return f"{head}: {', '.join(str(x) for x in d)}"
     if not d:
         return "no routes"
+    if max(d) == 0:
+        return "no transport delay (d = 0)"
     return f"d = {_one_or_all(d)}"
 
 

@@ -4,16 +4,25 @@ statistical tests say whether a difference is detectable."""
 
 from __future__ import annotations
 
+import io
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
+from PIL import Image
 
 from swarmsim.analysis import sweep as sweep_module
-from swarmsim.analysis.compare import PREDICT_TOL, compare_levels, compare_models, verdict_of
+from swarmsim.analysis.compare import (
+    PREDICT_TOL,
+    bands_figure,
+    compare_levels,
+    compare_models,
+    verdict_of,
+)
 from swarmsim.analysis.sweep import answer, physical_sweep
 from swarmsim.cli.main import main
+from swarmsim.plotting import DISTURBANCE_GID, DPI
 from swarmsim.scenario import load_scenario
 from swarmsim.vehicles import simulate_vehicles
 
@@ -59,6 +68,21 @@ def test_one_criterion_decides_the_verdict():
     assert compare_levels("toy", a, b, ks_steps=(10,)).verdict == "departs"  # default 0.5
     with pytest.raises(ValueError, match="tol"):
         compare_levels("toy", a, b, tol=0)
+
+
+def test_bands_figure_marks_disturbances_and_states_the_verdict():
+    a, b = ensembles()
+    cmp = compare_levels("toy", a, b, ks_steps=(10,), disturbance_steps=[20, 40])
+    fig = bands_figure(cmp)
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert len(panels) == 4  # one per buffer
+    for ax in panels:
+        marks = [ln for ln in ax.lines if ln.get_gid() == DISTURBANCE_GID]
+        assert sorted(float(ln.get_xdata()[0]) for ln in marks) == [20.0, 40.0]
+    title = fig.get_suptitle()
+    assert "predicts" in title and f"{cmp.mean_abs_mean_difference:.2f} <= 0.5" in title
+    img = Image.open(io.BytesIO(cmp.figure()))
+    assert img.info["dpi"] == pytest.approx((DPI, DPI), abs=0.5)
 
 
 def test_aggregate_mode_predicts_the_aggregate_model():

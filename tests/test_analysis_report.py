@@ -129,7 +129,7 @@ def test_paper_figure_titles_markers_and_dpi(changed):
     axes = np.array(fig.axes).reshape(4, 3)
     for j, c in enumerate(cases):
         s = res.cases[c].scenario
-        title = axes[0, j].get_title()
+        title = " ".join(axes[0, j].get_title().split())  # wrapped over lines
         drawn = ", ".join(str(d) for d in s.transport.delays)
         law = {"consensus": "consensus law", "procedure1": "Procedure 1"}.get(
             s.control.law, "Procedure 2"
@@ -142,7 +142,7 @@ def test_paper_figure_titles_markers_and_dpi(changed):
             ]
             # Each panel shows one kind of buffer: six lines, one per PP.
             assert len([ln for ln in ax.lines if ln.get_label().startswith("PP")]) == 6
-    assert "d_n = 12" in axes[0, 2].get_title()
+    assert "d_n = 12" in " ".join(axes[0, 2].get_title().split())
     w, h = fig.get_size_inches()
     img = Image.open(io.BytesIO(png_bytes(fig)))
     assert img.size == (round(w * DPI), round(h * DPI))
