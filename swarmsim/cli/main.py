@@ -15,7 +15,7 @@ from swarmsim.errors import SwarmsimError
 __all__ = ["COMMANDS", "build_parser", "main"]
 
 #: Subcommand modules, in the order ``swarmsim --help`` lists them.
-COMMANDS = ("run", "sweep", "design", "plot", "list", "bench", "check", "compare", "paper", "rerun")
+COMMANDS = ("run", "sweep", "design", "plot", "list", "bench", "check", "compare", "paper", "study", "rerun")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,305 @@
+"""``swarmsim study topologies``: general factories beyond the paper's cycle.
+
+Two questions, each answered from runs and exact drifts, not from the paper:
+
+1. **Is the cyclic formula safe elsewhere?** On a cycle (and a line) no two routes share a
+   buffer, ``B^T Gamma B`` is diagonal and (47) reduces to ``delta >= 2 gamma_m``. Where routes
+   share buffers it does not. For every factory of ``scenarios/topologies/`` the study designs
+   the controllers with ``delta`` from the cyclic formula ``2 max gamma_m`` instead of
+   ``delta_min`` and searches for a state whose exact one-step drift is positive (the project's
+   drift checks: visited, random and adversarial states).
+2. **How do fluctuation and spread scale with the factory's size?** On one family (random
+   meshes, Procedure 1, ``delta = "min"``, no flows) with N from 6 to 1,000 PPs, the ensemble
+   fluctuation and spread over steps 250-300, against the spread a frozen state can keep: a
+   state in which no route acts has every route's imbalance below ``delta`` and, once
+   production has balanced each PP, the levels of two PPs ``k`` hops apart differ by less than
+   ``k delta``; so its spread (population standard deviation of the 2N levels, at most half
+   their range) is below ``delta_min diam(G) / 2`` with ``diam`` the diameter of the
+   undirected graph. This is a bound on where the controllers stop, derived from (47) through
+   ``delta_min``; it is not a bound on the stochastic transient.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+from swarmsim.aggregate import simulate_aggregate
+from swarmsim.analysis import metrics as mt
+from swarmsim.analysis.checks import VIOLATED, drift_checks
+from swarmsim.analysis.stats import mean_ci
+from swarmsim.scenario import load_scenario
+from swarmsim.scenario.builtin import builtin_names
+from swarmsim.scenario.loader import parse_scenario
+from swarmsim.theory import design
+
+__all__ = [
+    "DEFAULT_REPLICATES",
+    "DEFAULT_SIZES",
+    "TopologiesStudy",
+    "cyclic_formula_rows",
+    "run",
+    "scaling_rows",
+]
+
+#: Replicates per factory size of the scaling part by default (a few minutes on 2 cores).
+DEFAULT_REPLICATES = 20
+#: Factory sizes (PPs) of the scaling family by default.
+DEFAULT_SIZES = (6, 12, 25, 50, 100, 250, 500, 1000)
+#: Steps of the scaling runs and the window of the metrics (as the paper's figures).
+STEPS = 300
+WINDOW = (250, 300)
+
+
+@dataclass
+class TopologiesStudy:
+    """The study's tables: one row per factory of ``scenarios/topologies/`` and one per size."""
+
+    cyclic: pd.DataFrame
+    scaling: pd.DataFrame
+    replicates: int
+    seed: int
+
+
+def _shares_buffers(B) -> bool:
+    btb = (B.T @ B).tocoo()
+    return bool(np.any((btb.row != btb.col) & (btb.data != 0)))
+
+
+def cyclic_formula_rows(seed: int = 0, names: list[str] | None = None) -> pd.DataFrame:
+    """Per factory of ``scenarios/topologies/``: ``delta_min`` of (47), the cyclic formula, and
+    the largest exact drift found with ``delta`` set to the cyclic formula (positive: unsafe)."""
+    rows = []
+    for name in names or [n for n in builtin_names() if n.startswith("topologies/")]:
+        sc = load_scenario(name)
+        base = design(sc.factory, sc.control, sc.transport.delays)
+        cyclic = base.network.cyclic_formula
+        row = {
+            "scenario": name,
+            "law": sc.control.law,
+            "pps": sc.factory.n_pp,
+            "routes": sc.factory.n_routes,
+            "shares_buffers": _shares_buffers(sc.factory.B),
+            "delta_min": base.network.delta_min,
+            "cyclic_formula": cyclic,
+            "max_drift": math.nan,
+            "where": "",
+            "verdict": "",
+        }
+        trial = design(
+            sc.factory, dataclasses.replace(sc.control, delta=cyclic), sc.transport.delays
+        )
+        if trial.network.holds:
+            row["verdict"] = "cyclic formula admissible"
+        else:
+            results = [r for r in drift_checks(sc, trial, seed=seed) if r.margin is not None]
+            worst = min(results, key=lambda r: r.margin)
+            row["max_drift"] = -float(worst.margin)
+            row["where"] = f"{worst.name}"
+            row["verdict"] = (
+                "unsafe: positive drift found"
+                if worst.verdict == VIOLATED
+                else "no violation found"
+            )
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+#: Throughput of the scaling runs with flows: raw material into I^1, product out of O^N.
+FLOW_RATE = 0.05
+
+
+def _mesh_table(n: int, rng: np.random.Generator, flows: bool) -> dict:
+    """A random-mesh scenario of ``n`` PPs (Procedure 1, ``delta = "min"``), with or without
+    the exogenous flows of :data:`FLOW_RATE`."""
+    table = {
+        "name": f"random-mesh-{n}",
+        "description": f"random mesh of {n} PPs for the scaling study",
+        "steps": STEPS,
+        "seed": int(rng.integers(2**31)),
+        "factory": {
+            "topology": "random",
+            "size": n,
+            "production_gain": [round(float(h), 3) for h in rng.uniform(0.05, 0.3, n)],
+            "input_levels": [round(float(v), 2) for v in rng.uniform(0.0, 30.0, n)],
+            "output_levels": [round(float(v), 2) for v in rng.uniform(0.0, 30.0, n)],
+        },
+        "control": {"law": "procedure1", "normalizer": "arctan", "gain": 0.5, "delta": "min"},
+    }
+    if flows:
+        table["flows"] = [
+            {"pp": 1, "buffer": "input", "rate": FLOW_RATE},
+            {"pp": n, "buffer": "output", "rate": -FLOW_RATE},
+        ]
+    return table
+
+
+def scaling_rows(
+    sizes: tuple[int, ...] = DEFAULT_SIZES, replicates: int = DEFAULT_REPLICATES, seed: int = 0
+) -> pd.DataFrame:
+    """Fluctuation and spread (ensemble means, 95% CIs) of random meshes of each size, with
+    ``delta_min`` of (47), the graph's diameter and the frozen-state spread bound."""
+    rows = []
+    for k, n in enumerate(sizes):
+        row: dict = {"pps": int(n)}
+        for flows, tag in ((False, ""), (True, "_flows")):
+            # The same factory and start with and without flows: one generator per size.
+            rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(k,)))
+            sc = parse_scenario(_mesh_table(int(n), rng, flows), f"topologies study, N = {n}")
+            res = simulate_aggregate(sc, replicates=replicates, seed=sc.seed, steps=STEPS)
+            fl = mean_ci(mt.fluctuation(res.levels, WINDOW))
+            sp = mean_ci(mt.spread(res.levels)[:, WINDOW[0] : WINDOW[1] + 1].mean(axis=1))
+            for name, est in (("fluctuation", fl), ("spread", sp)):
+                row[f"{name}{tag}"] = est.mean
+                row[f"{name}{tag}_lo"] = est.low
+                row[f"{name}{tag}_hi"] = est.high
+        dsg = design(sc.factory, sc.control, sc.transport.delays)
+        diam = nx.diameter(sc.factory.to_graph().to_undirected())
+        row.update(
+            routes=sc.factory.n_routes,
+            delta_min=dsg.network.delta_min,
+            diameter=int(diam),
+            spread_bound=dsg.network.delta_min * diam / 2.0,
+            initial_spread=float(res.levels[0, 0].std()),
+        )
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def run(
+    replicates: int = DEFAULT_REPLICATES, seed: int = 0, sizes: tuple[int, ...] = DEFAULT_SIZES
+) -> TopologiesStudy:
+    """Both parts of the study."""
+    return TopologiesStudy(
+        cyclic_formula_rows(seed), scaling_rows(sizes, replicates, seed), replicates, seed
+    )
+
+
+def figure(study: TopologiesStudy):
+    """Fluctuation and spread against N (log x), with the frozen-state bound."""
+    import matplotlib.pyplot as plt
+
+    s = study.scaling
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for ax, col in ((a, "spread"), (b, "fluctuation")):
+        for tag, label in (("", "no flows"), ("_flows", f"flows {FLOW_RATE} per step")):
+            c = f"{col}{tag}"
+            err = np.vstack([s[c] - s[f"{c}_lo"], s[f"{c}_hi"] - s[c]])
+            ax.errorbar(s["pps"], s[c], yerr=err, marker="o", capsize=3, label=f"{label} (95% CI)")
+        ax.set_xscale("log")
+        ax.set_xlabel("PPs N (random mesh, Procedure 1, delta = delta_min)")
+        ax.set_ylabel("units of material")
+        ax.set_title(f"{col} over steps {WINDOW[0]}-{WINDOW[1]}")
+    a.plot(s["pps"], s["spread_bound"], "k--", label="frozen-state bound delta_min diam / 2")
+    a.plot(s["pps"], s["initial_spread"], ":", color="grey", label="initial spread")
+    a.legend(fontsize=8)
+    b.legend(fontsize=8)
+    return fig
+
+
+def report(study: TopologiesStudy) -> str:
+    """report.md: method, numbers with CIs, limits."""
+    c, s = study.cyclic, study.scaling
+    shared = c[c["shares_buffers"]]
+    unsafe = shared[shared["verdict"].str.startswith("unsafe")]
+    lines = [
+        "# Study: general factories",
+        "",
+        "## 1. The cyclic formula where routes share buffers",
+        "",
+        "Each factory of `scenarios/topologies/` is designed again with `delta` from the cyclic",
+        "formula `2 max gamma_m` instead of `delta_min` of (47), and the drift checks (exact",
+        "one-step drift at visited, random and adversarial states) look for a state where the",
+        "storage function grows in expectation.",
+        "",
+        "| scenario | law | shares buffers | delta_min | cyclic formula | largest drift found | verdict |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in c.itertuples():
+        drift = "" if math.isnan(r.max_drift) else f"{r.max_drift:+.4g} ({r.where})"
+        lines.append(
+            f"| {r.scenario} | {r.law} | {'yes' if r.shares_buffers else 'no'} | "
+            f"{r.delta_min:.4f} | {r.cyclic_formula:.4f} | {drift} | {r.verdict} |"
+        )
+    lines += [
+        "",
+        f"Of the {len(shared)} factories whose routes share buffers, the cyclic formula is unsafe "
+        f"(a state of positive drift was found) in {len(unsafe)}"
+        + (f": {', '.join(unsafe['scenario'])}." if len(unsafe) else "."),
+        f"Where no route shares a buffer ({', '.join(c[~c['shares_buffers']]['scenario'])}) "
+        "`B^T Gamma B` is diagonal with entries `gamma^s + gamma^d <= 2 max gamma_m`, so the "
+        "cyclic formula is admissible (with unequal gains it is above `delta_min`).",
+        "",
+        "## 2. Scaling with the factory's size",
+        "",
+        f"Random meshes (a random cycle plus chords) of N PPs, gains drawn in [0.05, 0.3], initial "
+        f"levels in [0, 30], Procedure 1 with `delta = delta_min`, without flows and with "
+        f"raw material entering I^1 and product leaving O^N at {FLOW_RATE} per step, "
+        f"{study.replicates} "
+        f"replicates each, steps 0..{STEPS}; spread and fluctuation over steps "
+        f"{WINDOW[0]}-{WINDOW[1]}, ensemble means with 95% t intervals.",
+        "",
+        "| N | routes | delta_min | diameter | bound delta_min diam / 2 | spread, no flows | "
+        "spread, flows | fluctuation, flows |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+
+    def ci(r, c: str) -> str:
+        return f"{getattr(r, c):.3g} [{getattr(r, c + '_lo'):.3g}, {getattr(r, c + '_hi'):.3g}]"
+
+    for r in s.itertuples():
+        lines.append(
+            f"| {r.pps} | {r.routes} | {r.delta_min:.3f} | {r.diameter} | {r.spread_bound:.2f} | "
+            f"{ci(r, 'spread')} | {ci(r, 'spread_flows')} | {ci(r, 'fluctuation_flows')} |"
+        )
+    within = s[s["spread_hi"] <= s["spread_bound"]]
+    lines += [
+        "",
+        f"Without flows the spread stays below the frozen-state bound at {len(within)} of "
+        f"{len(s)} sizes (upper CI end below the bound) and the fluctuation is "
+        f"{s['fluctuation'].max():.2g} at most: the controllers stop inside their dead zones. "
+        f"With a throughput of {FLOW_RATE} per step the fluctuation ranges from "
+        f"{s['fluctuation_flows'].min():.3g} to {s['fluctuation_flows'].max():.3g} and the "
+        f"spread from {s['spread_flows'].min():.3g} to {s['spread_flows'].max():.3g}. "
+        f"`delta_min` grows from {s['delta_min'].iloc[0]:.3f} to {s['delta_min'].iloc[-1]:.3f} "
+        f"as more routes share buffers, and the diameter from {s['diameter'].iloc[0]} to "
+        f"{s['diameter'].iloc[-1]}.",
+        "",
+        "## Limits",
+        "",
+        "- The search for positive drift is a search: a verdict 'no violation found' is not a",
+        "  proof of safety, while a positive drift is a certificate of the violation (the state",
+        "  is reported by `swarmsim check` on the same design).",
+        "- The bound of part 2 holds for states where the controllers have stopped; steps 250-300",
+        "  of a large factory may still be in the transient, and exogenous flows (none here)",
+        "  keep the state from freezing.",
+        "- One family (random meshes) and one gain; other families are in the scenario files.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write(study: TopologiesStudy, out: Path) -> list[Path]:
+    """Write cyclic.csv, scaling.csv, scaling.png and report.md into ``out`` (a staging dir)."""
+    import matplotlib.pyplot as plt
+
+    from swarmsim import io as sio
+
+    paths = [
+        sio.write_text(study.cyclic.to_csv(index=False), out / "cyclic.csv"),
+        sio.write_text(study.scaling.to_csv(index=False), out / "scaling.csv"),
+    ]
+    fig = figure(study)
+    try:
+        with sio.atomic_path(out / "scaling.png", ".png.tmp") as tmp:
+            fig.savefig(tmp, dpi=200, format="png")
+    finally:
+        plt.close(fig)
+    paths += [out / "scaling.png", sio.write_text(report(study), out / "report.md")]
+    return paths
