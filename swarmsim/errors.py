@@ -35,8 +35,20 @@ class ScenarioError(SwarmsimError, ValueError):
         self.key = key
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{source}: {key} = {value!r}: {allowed}")
+        super().__init__(f"{source}: {key} = {_shown(value)}: {allowed}")
 
     def __reduce__(self):
         # picklable with its fields (e.g. raised in a worker or recorder process)
         return (type(self), (self.source, self.key, self.value, self.allowed))
+
+
+#: Longest rendering of a bad value in a message (a value of a million entries would make
+#: a one-line error megabytes long).
+SHOWN_CHARS = 120
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    if len(text) <= SHOWN_CHARS:
+        return text
+    return f"{text[: SHOWN_CHARS - 20]}... ({len(text):,} characters)"

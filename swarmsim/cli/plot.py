@@ -44,6 +44,25 @@ def levels_from_frame(frame: pd.DataFrame) -> np.ndarray:
     return arr
 
 
+def _summary_object(summary: Path) -> dict:
+    """The run's ``summary.json``; a SwarmsimError when the file is not the JSON object
+    `swarmsim run` writes (truncated, binary, a list, ...)."""
+    try:
+        s = json.loads(summary.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise SwarmsimError(
+            f"{summary}: not a summary written by `swarmsim run` (UTF-8 JSON): {exc}"
+        ) from None
+    design = s.get("design", {}) if isinstance(s, dict) else None
+    if not isinstance(design, dict):
+        what = type(s if design is None else design).__name__
+        raise SwarmsimError(
+            f"{summary}: not a summary written by `swarmsim run` (a JSON object with a "
+            f"'design' object; found a {what})"
+        )
+    return s
+
+
 def _title_and_disturbances(directory: Path) -> tuple[str, tuple]:
     """The figure's title (scenario, model, the design in words) from ``summary.json`` and the
     disturbances to mark from ``scenario.toml``; what a directory lacks is left out."""
@@ -53,7 +72,7 @@ def _title_and_disturbances(directory: Path) -> tuple[str, tuple]:
     title, disturbances = "", ()
     summary = directory / "summary.json"
     if summary.is_file():
-        title = run_title(json.loads(summary.read_text()))
+        title = run_title(_summary_object(summary))
     scenario = directory / "scenario.toml"
     if scenario.is_file():
         disturbances = load_scenario(scenario).disturbances

@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import sys
 from pathlib import Path
 
 from swarmsim import results_dir
+from swarmsim.balance import MAX_RESOLVED, balance_problem, material_bound
 from swarmsim.cli.common import (
     add_scenario_argument,
     check_output_directory,
@@ -65,8 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--workers",
         type=int,
-        default=1,
-        help="vehicle level: processes over replicates (default 1)",
+        help="vehicle level: processes over replicates, 1 .. the CPUs available (default 1)",
     )
     p.add_argument(
         "--rerun",
@@ -96,6 +97,7 @@ def _check(args: argparse.Namespace) -> None:
         raise SwarmsimError(f"--steps = {args.steps}: must be >= 1")
     if args.model == "aggregate" and (args.mode or args.fleet is not None):
         raise SwarmsimError("--mode and --fleet apply to --model vehicle only")
+    _check_detail_and_workers(args)
     given = [
         name
         for name, value in (
@@ -114,6 +116,72 @@ def _check(args: argparse.Namespace) -> None:
     check_samples_per_step(args.samples_per_step, "swarmsim run")
     if args.rerun is not None:  # before the simulation, not after it
         check_rrd_target(args.rerun, "swarmsim run", "--rerun")
+
+
+def _available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _check_detail_and_workers(args: argparse.Namespace) -> None:
+    """--detail names replicates of this run; --workers is a process count the machine has
+    (more processes than CPUs only slows the run down and multiplies its memory)."""
+    for k in args.detail:
+        if not 0 <= k < args.replicates:
+            raise SwarmsimError(
+                f"--detail {k}: not a replicate of this run; allowed are 0..{args.replicates - 1} "
+                f"(--replicates {args.replicates})"
+            )
+    if args.workers is None:
+        args.workers = 1
+        return
+    if args.model == "aggregate":
+        raise SwarmsimError(
+            f"--workers {args.workers}: applies to --model vehicle only (the aggregate model "
+            "runs on every core by itself)"
+        )
+    cpus = _available_cpus()
+    if not 1 <= args.workers <= cpus:
+        raise SwarmsimError(
+            f"--workers {args.workers}: allowed are 1..{cpus} (the CPUs this process may use)"
+        )
+
+
+def late_disturbances(scenario, steps: int) -> list[int]:
+    """1-based indices of the scenario's disturbances that fall after step ``steps``."""
+    return [k for k, d in enumerate(scenario.disturbances, start=1) if d.step > steps]
+
+
+def _check_against_scenario(args: argparse.Namespace, scenario) -> None:
+    """The options that must agree with the scenario.
+
+    --fleet is for the physical mode only (the aggregate mode sizes its own fleet and would
+    ignore it). A --steps shorter than a disturbance step is allowed (every shipped scenario
+    has a disturbance at step 100-200, and a short look at one is common) but said on
+    stderr, since the run then never applies that disturbance.
+    """
+    steps = scenario.steps if args.steps is None else args.steps
+    late = late_disturbances(scenario, steps)
+    if late:
+        first = scenario.disturbances[late[0] - 1]
+        more = f" (and {len(late) - 1} later one(s))" if len(late) > 1 else ""
+        print(
+            f"swarmsim: note: --steps {steps} ends before disturbances[{late[0]}].step = "
+            f"{first.step} of {scenario.source}{more}: not applied in this run; "
+            f"--steps >= {max(scenario.disturbances[k - 1].step for k in late)} applies it",
+            file=sys.stderr,
+        )
+    if args.model == "vehicle" and args.fleet is not None:
+        mode = args.mode or scenario.vehicles.get("mode", "aggregate")
+        if mode == "aggregate":
+            raise SwarmsimError(
+                f"--fleet {args.fleet}: applies to the physical mode only; the aggregate mode "
+                "sizes its own fleet (one vehicle per step of each route's trip); add "
+                "--mode physical"
+            )
 
 
 #: A run whose stock levels alone would take more than this share of the machine's memory
@@ -161,6 +229,7 @@ def simulate(args: argparse.Namespace, scenario, update):
 def run(args: argparse.Namespace) -> int:
     _check(args)
     scenario = load(args.scenario)
+    _check_against_scenario(args, scenario)
     out = args.out or Path("results") / scenario.name
     check_output_directory(out)  # before the simulation, not after it
     if args.rerun is not None:
@@ -169,6 +238,13 @@ def run(args: argparse.Namespace) -> int:
         results_dir.will_write(out, args.rerun)  # a recording inside --out is swarmsim's
     steps = scenario.steps if args.steps is None else args.steps
     _check_memory(args.replicates, steps, scenario.factory.n_buffers)
+    bound = material_bound(scenario, steps)
+    if bound > MAX_RESOLVED:  # knowable now: refused before the work, not after it
+        raise SwarmsimError(
+            f"{scenario.source}: over {steps} steps the levels, flows and disturbances may reach "
+            f"{bound:.3g} units, beyond 2^53 = {MAX_RESOLVED:.3g} where float64 no longer "
+            "resolves one dispatched unit; scale them down or run fewer steps"
+        )
     return _run(args, scenario, out)
 
 
@@ -178,7 +254,11 @@ def _run(args: argparse.Namespace, scenario, out: Path) -> int:
         args.replicates * steps, f"{scenario.name} ({args.model})", args.quiet
     ) as update:
         result = simulate(args, scenario, update)
+    _check_balance(result, scenario)
     summary = result.summary()  # summary.json is what result.summary() gives a notebook
+    late = late_disturbances(scenario, steps)
+    if late:  # the file's disturbances that this shortened run never applied (1-based)
+        summary["disturbances_not_applied"] = late
     # The aggregate model's trajectories are written block by block: as one tidy frame
     # they would take about three times the memory of the levels.
     tables = getattr(result, "batched_tables", result.tables)()
@@ -204,6 +284,19 @@ def _run(args: argparse.Namespace, scenario, out: Path) -> int:
                 f"({rrd.stat().st_size / 1e6:.2f} MB); open it with: rerun {rrd}"
             )
     return 0
+
+
+def _check_balance(result, scenario) -> None:
+    """SwarmsimError (nothing written) when the run is not numerically sound: levels that
+    overflowed, or a mass balance broken beyond rounding (swarmsim.balance)."""
+    error = (
+        result.mass_balance_error()
+        if hasattr(result, "mass_balance_error")
+        else result.ledger_error()
+    )
+    problem = balance_problem(result.levels, result.in_transit, error)
+    if problem is not None:
+        raise SwarmsimError(f"{scenario.source}: {problem}; no results were written")
 
 
 def _report(summary: dict, out: Path, notes: list[str], files: list[str]) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.resources
 import importlib.util
+import stat
 from pathlib import Path
 
 from swarmsim.errors import ScenarioError
@@ -55,6 +56,22 @@ def builtin_names() -> list[str]:
     return sorted(p.relative_to(root).with_suffix("").as_posix() for p in root.rglob(f"*{_SUFFIX}"))
 
 
+def _special_kind(path: Path) -> str | None:
+    """What ``path`` is when it exists but is not a regular file (None otherwise)."""
+    try:
+        mode = path.stat().st_mode
+    except (OSError, ValueError):
+        return None
+    kinds = (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+    )
+    return next((name for test, name in kinds if test(mode)), "not a regular file")
+
+
 def resolve_scenario(name_or_path: str | Path) -> Path:
     """The scenario file meant by ``name_or_path``.
 
@@ -65,6 +82,11 @@ def resolve_scenario(name_or_path: str | Path) -> Path:
     path = Path(name_or_path).expanduser()
     if path.is_file():
         return path
+    kind = _special_kind(path)
+    if kind is not None:  # there, but not a file: reading it would fail or never end
+        raise ScenarioError(
+            str(name_or_path), "scenario", str(name_or_path), f"is {kind}; give a TOML file"
+        )
     name = str(name_or_path).replace("\\", "/").strip("/")
     if name.endswith(_SUFFIX):
         name = name[: -len(_SUFFIX)]

@@ -49,6 +49,14 @@ from swarmsim.factory import Factory, cycle, grid, line, random_factory, star
 from swarmsim.rng import scenario_stream
 from swarmsim.scenario.builtin import resolve_scenario
 from swarmsim.scenario.checks import MISSING, Checker
+from swarmsim.scenario.limits import (
+    MAX_DELAY,
+    MAX_MATERIAL,
+    MAX_NOMINAL_DELAY,
+    MAX_PPS,
+    MAX_ROUTES,
+    MAX_SCENARIO_BYTES,
+)
 from swarmsim.scenario.model import BUFFERS, Disturbance, Flow, Scenario, TransportSpec
 
 __all__ = ["DEFAULT_SEED", "TOPOLOGY_NAMES", "load_scenario", "parse_scenario"]
@@ -108,9 +116,14 @@ def load_scenario(path: str | Path) -> Scenario:
     file = resolve_scenario(path)
     source = str(file)
     try:
-        text = file.read_bytes()
+        with file.open("rb") as fh:  # no more than the limit is read, whatever the file holds
+            text = fh.read(MAX_SCENARIO_BYTES + 1)
     except OSError as exc:
         raise ScenarioError(source, "<file>", source, f"a readable file ({exc.strerror})") from exc
+    if len(text) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(
+            source, "<file>", source, f"a scenario file of at most {MAX_SCENARIO_BYTES:,} bytes"
+        )
     try:
         table = tomllib.loads(text.decode("utf-8"))
     except UnicodeDecodeError as exc:
@@ -182,7 +195,7 @@ def _parse_factory(ctx: Checker, table: dict[str, Any], seed: int, scenario_name
                 ctx.fail(f"factory.{key}", table[key], 'only allowed with topology = "graph"')
         if "size" not in table:
             ctx.fail("factory.size", MISSING, f'required for topology = "{topology}"')
-        size = ctx.integer("factory.size", table["size"], minimum=1)
+        size = ctx.integer("factory.size", table["size"], minimum=1, maximum=MAX_PPS)
         try:
             if topology == "random":
                 # Seeded from the file's seed so that the scenario always has the same graph.
@@ -200,7 +213,7 @@ def _parse_factory(ctx: Checker, table: dict[str, Any], seed: int, scenario_name
         )
 
     def level(key: str, v: Any) -> float:
-        return ctx.number(key, v, what=" (units of material)")
+        return _material(ctx, key, v)
 
     h = ctx.per_item("factory.production_gain", table["production_gain"], n, "PP", gain)
     levels = {
@@ -246,8 +259,14 @@ def _explicit_graph(ctx: Checker, table: dict[str, Any], scenario_name: str) -> 
             'required for topology = "graph": a list of [source, destination] PP ids',
         )
     routes = table["routes"]
-    if not isinstance(routes, list) or not routes:
-        ctx.fail("factory.routes", routes, "a non-empty list of [source, destination] PP ids")
+    if not isinstance(routes, list) or not routes or len(routes) > MAX_ROUTES:
+        ctx.fail(
+            "factory.routes",
+            routes
+            if not isinstance(routes, list) or len(routes) < 10
+            else f"<{len(routes)} routes>",
+            f"a non-empty list of at most {MAX_ROUTES:,} [source, destination] PP ids",
+        )
     for k, r in enumerate(routes, start=1):
         if not (
             isinstance(r, list)
@@ -256,9 +275,11 @@ def _explicit_graph(ctx: Checker, table: dict[str, Any], scenario_name: str) -> 
         ):
             ctx.fail(f"factory.routes[{k}]", r, "a pair [source, destination] of integer PP ids")
     if "size" in table:
-        n = ctx.integer("factory.size", table["size"], minimum=2)
+        n = ctx.integer("factory.size", table["size"], minimum=2, maximum=MAX_PPS)
     else:
         n = max(max(r) for r in routes)
+        if n > MAX_PPS:
+            ctx.fail("factory.routes", f"<PP id {n}>", f"PP ids in 1..{MAX_PPS:,} (N = largest id)")
     seen: dict[tuple[int, int], int] = {}
     for k, (s, d) in enumerate(routes, start=1):
         key = f"factory.routes[{k}]"
@@ -304,10 +325,17 @@ def _point(ctx: Checker, key: str, value: Any) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------------- [transport]
-def _delay_int(ctx: Checker, key: str, value: Any) -> int:
-    if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+def _material(ctx: Checker, key: str, value: Any) -> float:
+    """An amount of material (level, rate, disturbance) within +-MAX_MATERIAL units."""
+    return ctx.number(key, value, low=-MAX_MATERIAL, high=MAX_MATERIAL, what=" (units of material)")
+
+
+def _delay_int(ctx: Checker, key: str, value: Any, maximum: int = MAX_DELAY, why: str = "") -> int:
+    if isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= maximum:
         return int(value)
-    ctx.fail(key, value, "an integer number of control steps >= 0 (0 = no delay)")
+    ctx.fail(
+        key, value, f"an integer number of control steps in 0..{maximum:,} (0 = no delay){why}"
+    )
 
 
 def _parse_transport(
@@ -414,9 +442,22 @@ def _parse_control(
             )
 
         def steps(key: str, v: Any) -> int:
-            return _delay_int(ctx, key, v)
+            # the certificate's cost grows as d^3 (scenario/limits.py)
+            return _delay_int(
+                ctx, key, v, MAX_NOMINAL_DELAY, "; the certificate's cost grows as d^3"
+            )
 
         nominal = ctx.per_item("control.nominal_delay", table["nominal_delay"], n, "PP", steps)
+    elif (
+        law == "procedure2" and transport.max_delay > MAX_NOMINAL_DELAY and transport.kind != "trip"
+    ):
+        ctx.fail(
+            "transport.delay",
+            transport.max_delay,
+            f'law = "procedure2" takes the delays as the compensator\'s nominal delays, at most '
+            f"{MAX_NOMINAL_DELAY} steps (its certificate's cost grows as d^3); give "
+            "control.nominal_delay",
+        )
     elif law == "procedure2" and transport.kind == "trip":
         ctx.fail(
             "control.nominal_delay",
@@ -446,7 +487,7 @@ def _parse_flow(ctx: Checker, key: str, table: dict[str, Any], factory: Factory)
     return Flow(
         pp=_pp_index(ctx, f"{key}.pp", table["pp"], factory),
         buffer=ctx.choice(f"{key}.buffer", table["buffer"], BUFFERS),
-        rate=ctx.number(f"{key}.rate", table["rate"], what=" (units per step)"),
+        rate=_material(ctx, f"{key}.rate", table["rate"]),
     )
 
 
@@ -458,5 +499,5 @@ def _parse_disturbance(
         step=ctx.integer(f"{key}.step", table["step"], minimum=0, maximum=steps),
         pp=_pp_index(ctx, f"{key}.pp", table["pp"], factory),
         buffer=ctx.choice(f"{key}.buffer", table["buffer"], BUFFERS),
-        amount=ctx.number(f"{key}.amount", table["amount"], what=" (units of material)"),
+        amount=_material(ctx, f"{key}.amount", table["amount"]),
     )

@@ -14,7 +14,7 @@ Keys (all optional; defaults in brackets, see ``docs/vehicles.md``)::
                 {model = "distance", jitter = 0.1}          layout distance / speed, lognormal jitter
     breakdowns = false | {mtbf = steps >= 1, mttr = steps > 0}              [false]
                  | {rate = failures per step in (0, 1], mttr = steps > 0}
-    position_interval = control steps between position samples, > 0          [1.0]
+    position_interval = control steps between position samples, >= 0.01       [1.0]
 
 Every error is a :class:`~swarmsim.errors.ScenarioError` naming the file, the dotted key
 (``vehicles.capacity.input``), the value and what is allowed.
@@ -32,6 +32,7 @@ import numpy as np
 
 from swarmsim.errors import ScenarioError
 from swarmsim.factory.factory import Factory
+from swarmsim.scenario.limits import MIN_POSITION_INTERVAL
 
 __all__ = ["MODES", "TRANSIT_MODELS", "Breakdowns", "TransitSpec", "VehicleConfig"]
 
@@ -149,6 +150,13 @@ class VehicleConfig:
             table.get("position_interval", DEFAULT_POSITION_INTERVAL),
             "control steps between position samples",
         )
+        if interval < MIN_POSITION_INTERVAL:  # one row per vehicle per sample
+            v.fail(
+                "position_interval",
+                interval,
+                f"control steps between position samples, >= {MIN_POSITION_INTERVAL} "
+                "(100 samples a step)",
+            )
         if mode == "physical":
             for name, levels in (
                 ("input", factory.input_levels),

@@ -1,0 +1,251 @@
+"""Bad inputs get one line naming the file/key/value or option and what is allowed, exit 2, no
+traceback, before the work (issue 9, section 4). Each case here ended otherwise before."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmsim.cli.main import main
+from swarmsim.scenario.builtin import builtin_root
+from swarmsim.scenario.limits import MAX_DELAY, MAX_NOMINAL_DELAY
+
+CASE = builtin_root() / "paper" / "case-2-3.toml"
+
+
+def edited(tmp_path: Path, old: str, new: str, name: str = "s.toml") -> Path:
+    """case-2-3.toml with the line starting ``old`` replaced by ``new``."""
+    text = CASE.read_text()
+    lines = [new if line.startswith(old) else line for line in text.splitlines()]
+    assert lines != text.splitlines(), f"no line starts with {old!r}"
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def one_line_error(capsys, code: int, *words: str) -> str:
+    """Assert exit 2 and a single 'swarmsim: error:' line holding ``words``; return it."""
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("swarmsim: error: "), err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+# ---------------------------------------------------------------------- limits of the scenario
+@pytest.mark.parametrize("value", [1000, 1_000_000])
+def test_nominal_delay_beyond_the_limit_is_refused_at_once(tmp_path, capsys, value):
+    path = edited(tmp_path, "nominal_delay", f"nominal_delay = {value}")
+    t0 = time.perf_counter()
+    code = main(["design", str(path)])
+    assert time.perf_counter() - t0 < 10  # it took minutes (1000) or 22.8 GB (10^6)
+    one_line_error(
+        capsys, code, str(path), "control.nominal_delay", str(value), f"0..{MAX_NOMINAL_DELAY}"
+    )
+
+
+def test_nominal_delay_at_the_limit_is_accepted(tmp_path, capsys):
+    path = edited(tmp_path, "nominal_delay", f"nominal_delay = {MAX_NOMINAL_DELAY}")
+    assert main(["design", str(path), "--json"]) == 0
+    block = json.loads(capsys.readouterr().out)["design"]
+    assert block["nominal_delay"] == [MAX_NOMINAL_DELAY] * 6
+
+
+def test_procedure2_takes_long_transport_delays_as_nominal_ones_and_refuses_them(tmp_path, capsys):
+    path = edited(tmp_path, "delay = 5", f"delay = {MAX_NOMINAL_DELAY + 1}")
+    path.write_text(path.read_text().replace("nominal_delay = 5", ""))
+    code = main(["run", str(path), "--out", str(tmp_path / "o"), "-q"])
+    one_line_error(
+        capsys, code, "transport.delay", str(MAX_NOMINAL_DELAY + 1), "control.nominal_delay"
+    )
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "line",
+    ["delay = 1000000000", "delay = [5, 5, 5, 5, 5, 1000000000]",
+     'delay = {min = 1, max = 1000000000, per = "route"}'],
+)  # fmt: skip
+def test_transport_delays_beyond_the_limit_are_refused(tmp_path, capsys, line):
+    path = edited(tmp_path, "delay = 5", line)
+    path.write_text(path.read_text().replace('law = "procedure2"', 'law = "procedure1"')
+                    .replace("nominal_delay = 5", ""))  # fmt: skip
+    code = main(["run", str(path), "--out", str(tmp_path / "o"), "-q"])  # was a MemoryError
+    one_line_error(capsys, code, "transport.delay", "1000000000", f"0..{MAX_DELAY:,}")
+
+
+def test_position_interval_too_small_is_refused(tmp_path, capsys):
+    path = tmp_path / "v.toml"
+    path.write_text(CASE.read_text() + "\n[vehicles]\nposition_interval = 1e-9\n")
+    code = main(["run", str(path), "--model", "vehicle", "--out", str(tmp_path / "o"), "-q"])
+    one_line_error(capsys, code, "vehicles.position_interval", "1e-09", ">= 0.01")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        ("input_levels", "input_levels = [1e300, 40, 30, 10, 5, 2]", "factory.input_levels[1]"),
+        ("rate = 0.05", "rate = 1e300", "flows[1].rate"),
+        ("amount", "amount = -1.5e308", "disturbances[1].amount"),
+    ],
+)
+def test_material_that_would_overflow_is_refused(tmp_path, capsys, old, new, key):
+    path = edited(tmp_path, old, new)  # today: exit 0 and a NaN (or 1e286) mass balance
+    code = main(["run", str(path), "--out", str(tmp_path / "o"), "-q"])
+    one_line_error(capsys, code, key, "[-1e+12, 1e+12]")
+    assert not (tmp_path / "o").exists()
+
+
+def test_material_beyond_float64_resolution_over_the_run_is_refused_before_it(tmp_path, capsys):
+    # every value is within its limit, but the flows add 1e12 a step for 10^4 steps
+    path = edited(tmp_path, "rate = 0.05", "rate = 1e12")
+    t0 = time.perf_counter()
+    code = main(["run", str(path), "--steps", "10000", "--out", str(tmp_path / "o"), "-q"])
+    assert time.perf_counter() - t0 < 10
+    one_line_error(capsys, code, "10000 steps", "2^53")
+
+
+def test_a_run_whose_state_overflowed_or_lost_mass_is_not_written(tmp_path, capsys, monkeypatch):
+    """The check after the run (for what no limit foresees): levels with inf/NaN, or a mass
+    balance broken beyond rounding (1e286 units passed without a word)."""
+    import swarmsim.cli.run as run_mod
+
+    real = run_mod.simulate
+
+    def corrupt(how):
+        def simulate(args, scenario, update):
+            result = real(args, scenario, update)
+            if how == "nan":
+                result.levels[0, 5, 3] = np.inf
+            else:
+                result.in_transit[0, 7] += 1e286
+            return result
+
+        return simulate
+
+    out = tmp_path / "o"
+    for how, words in (("nan", ("inf/NaN", "step 5")), ("balance", ("mass balance", "1e+286"))):
+        monkeypatch.setattr(run_mod, "simulate", corrupt(how))
+        code = main(["run", "paper/case-1", "--steps", "200", "--out", str(out), "-q"])
+        one_line_error(capsys, code, *words, "no results were written")
+        assert not out.exists()
+    monkeypatch.setattr(run_mod, "simulate", real)
+    assert main(["run", "paper/case-1", "--steps", "200", "--out", str(out), "-q"]) == 0
+
+
+def test_balance_check_accepts_rounding_and_flags_the_rest():
+    from swarmsim.balance import BALANCE_RTOL, balance_problem
+
+    levels = np.full((2, 4, 6), 1e6)
+    transit = np.zeros((2, 4))
+    scale = 6e6
+    assert balance_problem(levels, transit, np.full((2, 4), 0.5 * BALANCE_RTOL * scale)) is None
+    assert "mass balance" in balance_problem(
+        levels, transit, np.full((2, 4), 2 * BALANCE_RTOL * scale)
+    )
+    assert "mass balance" in balance_problem(levels, transit, np.full((2, 4), np.nan))
+    levels[1, 2, 0] = np.nan
+    assert "replicate 1, step 2" in balance_problem(levels, transit, np.zeros((2, 4)))
+
+
+# ---------------------------------------------------------------------- the scenario argument
+def test_a_directory_given_as_the_scenario_is_named_as_such(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "scen").mkdir()
+    line = one_line_error(capsys, main(["design", "scen"]), "scen", "is a directory")
+    assert "no such file" not in line
+
+
+def test_a_fifo_given_as_the_scenario_is_named_as_such_and_not_read(tmp_path, capsys):
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)  # reading it would block: nobody writes
+    line = one_line_error(capsys, main(["design", str(fifo)]), str(fifo), "FIFO")
+    assert "no such file" not in line
+
+
+def test_an_oversized_scenario_file_is_refused_unread(tmp_path, capsys):
+    from swarmsim.scenario.limits import MAX_SCENARIO_BYTES
+
+    path = tmp_path / "huge.toml"
+    with path.open("wb") as fh:
+        fh.write(CASE.read_bytes() + b"\n#")
+        fh.seek(MAX_SCENARIO_BYTES + 10)
+        fh.write(b"\n")
+    one_line_error(capsys, main(["design", str(path)]), str(path), f"{MAX_SCENARIO_BYTES:,} bytes")
+
+
+def test_a_long_bad_value_is_shown_shortened(tmp_path, capsys):
+    path = edited(tmp_path, "gain", f"gain = [{', '.join(['0.5'] * 100_000)}]")
+    line = one_line_error(capsys, main(["design", str(path)]), "control.gain", "one per route")
+    assert len(line) < 600 and "characters)" in line
+
+
+# ---------------------------------------------------------------------- options of `run`
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["-R", "2", "--detail", "5"], ("--detail 5", "0..1")),
+        (["--detail", "-1"], ("--detail -1", "0..0")),
+        (["--model", "vehicle", "--workers", "0"], ("--workers 0", "1..")),
+        (["--model", "vehicle", "--workers", "-2"], ("--workers -2", "1..")),
+        (["--model", "vehicle", "--workers", "100"], ("--workers 100", "1..")),
+        (["--workers", "2"], ("--workers 2", "--model vehicle")),
+        (["--model", "vehicle", "--fleet", "3"], ("--fleet 3", "physical")),
+        (["--model", "vehicle", "--mode", "aggregate", "--fleet", "3"], ("--fleet 3", "physical")),
+    ],
+)
+def test_run_options_that_were_accepted_without_a_word(tmp_path, capsys, argv, words):
+    out = tmp_path / "o"
+    code = main(["run", "paper/case-2-3", "--steps", "160", "-q", "--out", str(out), *argv])
+    one_line_error(capsys, code, *words)
+    assert not out.exists()
+
+
+def test_fleet_with_the_physical_mode_is_still_taken(tmp_path, capsys):
+    out = tmp_path / "o"
+    argv = ["run", "paper/case-2-3", "--model", "vehicle", "--mode", "physical", "--fleet", "7"]
+    assert main([*argv, "--steps", "160", "-q", "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["fleet"] == 7
+
+
+def test_steps_shorter_than_a_disturbance_is_said_and_recorded(tmp_path, capsys):
+    """Not refused (every shipped scenario has a disturbance at step 100-200 and short looks
+    at them are common), but no longer silent: a note on stderr and in summary.json."""
+    out = tmp_path / "o"
+    assert main(["run", "paper/case-2-3", "--steps", "100", "-q", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert re.search(
+        r"note: --steps 100 ends before disturbances\[1\]\.step = 150 .*--steps >= 150", err
+    )
+    assert json.loads((out / "summary.json").read_text())["disturbances_not_applied"] == [1]
+    assert main(["run", "paper/case-2-3", "--steps", "150", "-q", "--out", str(out)]) == 0
+    assert "note" not in capsys.readouterr().err
+    assert "disturbances_not_applied" not in json.loads((out / "summary.json").read_text())
+
+
+# ---------------------------------------------------------------------- plot
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        (b'{"scenario": "case-2-3", "mod', ("UTF-8 JSON",)),
+        (b"[1, 2, 3]", ("found a list",)),
+        (b"\xff\xfe\x00\x01binary", ("UTF-8",)),
+        (b'{"design": ["procedure2"]}', ("'design' object", "found a list")),
+    ],
+)
+def test_plot_on_a_broken_summary_is_one_line(tmp_path, capsys, content, words):
+    res = tmp_path / "res"
+    assert main(["run", "paper/case-1", "--steps", "150", "-q", "--out", str(res)]) == 0
+    (res / "summary.json").write_bytes(content)
+    code = main(["plot", str(res), "--out", str(tmp_path / "f.png")])
+    one_line_error(capsys, code, str(res / "summary.json"), *words)
+    assert not (tmp_path / "f.png").exists()
