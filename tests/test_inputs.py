@@ -49,7 +49,7 @@ def test_nominal_delay_beyond_the_limit_is_refused_at_once(tmp_path, capsys, val
     code = main(["design", str(path)])
     assert time.perf_counter() - t0 < 10  # it took minutes (1000) or 22.8 GB (10^6)
     one_line_error(
-        capsys, code, str(path), "control.nominal_delay", str(value), f"0..{MAX_NOMINAL_DELAY}"
+        capsys, code, str(path), "control.nominal_delay", str(value), f"at most {MAX_NOMINAL_DELAY}"
     )
 
 
@@ -80,7 +80,7 @@ def test_transport_delays_beyond_the_limit_are_refused(tmp_path, capsys, line):
     path.write_text(path.read_text().replace('law = "procedure2"', 'law = "procedure1"')
                     .replace("nominal_delay = 5", ""))  # fmt: skip
     code = main(["run", str(path), "--out", str(tmp_path / "o"), "-q"])  # was a MemoryError
-    one_line_error(capsys, code, "transport.delay", "1000000000", f"0..{MAX_DELAY:,}")
+    one_line_error(capsys, code, "transport.delay", "1000000000", f"at most {MAX_DELAY:,}")
 
 
 def test_position_interval_too_small_is_refused(tmp_path, capsys):

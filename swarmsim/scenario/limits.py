@@ -28,10 +28,11 @@ MAX_NOMINAL_DELAY = 100
 #: step of a trip: 10^5 steps is 0.8 MB per PP and replicate, and far beyond any run length
 #: in use (the paper's delays are 5-12 steps).
 MAX_DELAY = 100_000
-#: Most PPs a factory may have. The design's eigen-solve of the M x M network matrix took
-#: 1.7 s for a 10,000-PP cycle and 24 s for a 100,000-PP one; grids and stars converge more
-#: slowly (about 8 s at 2,000 PPs).
-MAX_PPS = 5_000
+#: Most PPs a factory may have. networkx holds about 1 kB per PP and route, and the design's
+#: eigen-solve of the M x M network matrix took 1.7 s for a 10,000-PP cycle and 24 s for the
+#: 100,000-PP cycle of the aggregate benchmark; grids and stars converge more slowly (about
+#: 8 s at 2,000 PPs, over 2 minutes at 10,000), which this limit does not bound.
+MAX_PPS = 200_000
 #: Most routes of an explicit graph (``topology = "graph"``): the network matrix is M x M.
 MAX_ROUTES = 4 * MAX_PPS
 #: Largest magnitude of a stock level, flow rate or disturbance amount, units of material.

@@ -334,7 +334,9 @@ def _delay_int(ctx: Checker, key: str, value: Any, maximum: int = MAX_DELAY, why
     if isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= maximum:
         return int(value)
     ctx.fail(
-        key, value, f"an integer number of control steps in 0..{maximum:,} (0 = no delay){why}"
+        key,
+        value,
+        f"an integer number of control steps >= 0 (0 = no delay), at most {maximum:,}{why}",
     )
 
 
