@@ -429,7 +429,7 @@ def test_swarmsim_rerun_never_reads_positions_and_needs_the_segments(tmp_path, c
     matter; a vehicle-level directory without segments.parquet is an error naming it, and
     no .rrd is made."""
     out = tmp_path / "res"
-    args = ["run", "paper/case-2-3", "--model", "vehicle", "--fleet", "10", "--steps", "20"]
+    args = ["run", "paper/case-2-3", "--model", "vehicle", "--steps", "20"]
     assert main([*args, "--out", str(out), "-q"]) == 0
     (out / "positions.parquet").write_text("not parquet")
     assert main(["rerun", str(out), "--out", str(tmp_path / "a.rrd"), "-q"]) == 0
