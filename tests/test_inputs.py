@@ -219,13 +219,17 @@ def test_fleet_with_the_physical_mode_is_still_taken(tmp_path, capsys):
 
 def test_steps_shorter_than_a_disturbance_is_said_and_recorded(tmp_path, capsys):
     """Not refused (every shipped scenario has a disturbance at step 100-200 and short looks
-    at them are common), but no longer silent: a note on stderr and in summary.json."""
+    at them are common), but no longer silent: a note on stderr (unless --quiet) and in
+    summary.json."""
     out = tmp_path / "o"
-    assert main(["run", "paper/case-2-3", "--steps", "100", "-q", "--out", str(out)]) == 0
+    assert main(["run", "paper/case-2-3", "--steps", "100", "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert re.search(
         r"note: --steps 100 ends before disturbances\[1\]\.step = 150 .*--steps >= 150", err
     )
+    assert json.loads((out / "summary.json").read_text())["disturbances_not_applied"] == [1]
+    assert main(["run", "paper/case-2-3", "--steps", "100", "-q", "--out", str(out)]) == 0
+    assert capsys.readouterr().err == ""  # --quiet: in summary.json only
     assert json.loads((out / "summary.json").read_text())["disturbances_not_applied"] == [1]
     assert main(["run", "paper/case-2-3", "--steps", "150", "-q", "--out", str(out)]) == 0
     assert "note" not in capsys.readouterr().err

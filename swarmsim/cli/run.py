@@ -161,11 +161,11 @@ def _check_against_scenario(args: argparse.Namespace, scenario) -> None:
     --fleet is for the physical mode only (the aggregate mode sizes its own fleet and would
     ignore it). A --steps shorter than a disturbance step is allowed (every shipped scenario
     has a disturbance at step 100-200, and a short look at one is common) but said on
-    stderr, since the run then never applies that disturbance.
+    stderr (unless --quiet) and in summary.json, since the run never applies that disturbance.
     """
     steps = scenario.steps if args.steps is None else args.steps
     late = late_disturbances(scenario, steps)
-    if late:
+    if late and not args.quiet:  # with --quiet it is in summary.json only
         first = scenario.disturbances[late[0] - 1]
         more = f" (and {len(late) - 1} later one(s))" if len(late) > 1 else ""
         print(
