@@ -11,6 +11,6 @@ Modules:
 * :mod:`analysis.compare` — vehicle level vs aggregate model (``swarmsim compare``);
 * :mod:`analysis.sweep` — where the aggregate model stops predicting a physical floor
   (``swarmsim compare`` in physical mode);
-* :mod:`analysis.claims`, :mod:`analysis.paper` — the paper's Section V with ensembles
-  (``swarmsim paper``).
+* :mod:`analysis.claims`, :mod:`analysis.paper`, :mod:`analysis.paper_report` — the paper's
+  Section V with ensembles (``swarmsim paper``), and its report.md built from the results.
 """

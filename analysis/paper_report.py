@@ -21,11 +21,16 @@ from swarmsim.analysis.claims import (
     SETTLE_TOLERANCES,
 )
 from swarmsim.analysis.paper import CASES, FIGURES, CaseRun, PaperResult
+from swarmsim.analysis.stats import CONFIDENCE
+from swarmsim.plotting import BAND
 from swarmsim.scenario.builtin import resolve_scenario
 
 __all__ = ["report_markdown"]
 
 BUILTIN_DIR = "scenarios/paper/"
+#: The interval and band levels in words, from the constants that set them.
+CI = f"{100 * CONFIDENCE:g}%"
+BAND_WORDS = f"{100 * BAND[0]:g}-{100 * BAND[1]:g}%"
 
 
 def _fmt(x: float) -> str:
@@ -84,10 +89,10 @@ def _setting(res: PaperResult) -> list[str]:
     seed = "of each scenario file" if res.seed is None else str(res.seed)
     return [
         f"{len(res.cases)} cases of Table 1 ({where}), aggregate model, {res.replicates} "
-        f"replicates each, seed {seed}. Every mean comes with its 95% confidence interval (t "
+        f"replicates each, seed {seed}. Every mean comes with its {CI} confidence interval (t "
         "interval over replicates); the times to settle and to recover, which some replicates "
         "never reach, are given as the fraction of replicates that reached them and the "
-        "Kaplan-Meier median with its 95% interval (replicates that never settle are censored "
+        f"Kaplan-Meier median with its {CI} interval (replicates that never settle are censored "
         "at the end of the window, not dropped). The claims below are judged with wider "
         "intervals (multiple testing, see there).",
     ]
@@ -213,7 +218,7 @@ def _claims(res: PaperResult) -> list[str]:
     tols = ", ".join(f"{t:g}" for t in SETTLE_TOLERANCES)
     lines = [
         f"Each claim is judged per metric ({int(claims.judgments.iloc[0])} judgments in all) with "
-        f"intervals at {100 * level:.2f}% confidence, not 95%: Bonferroni over the judgments, so "
+        f"intervals at {100 * level:.2f}% confidence, not {CI}: Bonferroni over the judgments, so "
         "the chance that any verdict below is *supported* or *contradicted* by sampling error "
         f"alone is at most {100 * FAMILY_ALPHA:g}%. The intervals shown here are these wider "
         "ones. *Supported*: the intervals are separated in the claimed direction"
@@ -300,7 +305,7 @@ def _figures(res: PaperResult) -> list[str]:
         parts.append(f"{name}.png ({label}: {panels})")
     return [
         f"{'; '.join(parts)}. For each case: one realization (replicate 0) and the ensemble "
-        "mean with its 5-95% band, each for the input buffers and for the output buffers (one "
+        f"mean with its {BAND_WORDS} band, each for the input buffers and for the output buffers (one "
         "column per case where a figure has several); one colour per PP; a dotted line at each "
         "disturbance. table1.csv holds every metric with its interval.",
     ]

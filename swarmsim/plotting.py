@@ -20,6 +20,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 __all__ = [
+    "BAND",
     "BUFFER_KINDS",
     "DISTURBANCE_GID",
     "DPI",
