@@ -253,3 +253,54 @@ def test_python_api_with_any_executor(tmp_path):
     with pytest.raises(ValueError, match="metric = 'nope'"):
         res.plot("nope")
     assert np.isfinite(res.points["fluctuation_mean"]).all()
+
+
+# ---------------------------------------------------------------------- resume after SIGKILL
+RESUME = """
+scenario = "paper/case-2-2"
+replicates = 300
+seed = 11
+chunk = 100
+[grid]
+"control.gain" = [0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8]
+"""
+
+
+def test_a_sweep_killed_with_sigkill_resumes_to_the_same_dataset(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    f = tmp_path / "resume.toml"
+    f.write_text(RESUME)
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "swarmsim.cli.main", "sweep", str(f), "--out", str(out),
+           "--workers", "1", "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out / "points" / "0" / "point.json").exists():
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "the first point never finished"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    finished = sorted(p.name for p in (out / "points").iterdir() if (p / "point.json").exists())
+    assert "0" in finished and len(finished) < 8, finished  # killed part way
+    assert not (out / "points.csv").exists()
+    manifest = json.loads((out / "manifest.json").read_text())  # whole, though killed
+    assert {p["state"] for p in manifest["points"]} <= {"done", "pending"}
+    stamp = (out / "points" / "0" / "point.json").stat().st_mtime_ns
+    # started again with the same command: finishes, without running point 0 again
+    assert subprocess.run(cmd, check=False).returncode == 0
+    assert (out / "points" / "0" / "point.json").stat().st_mtime_ns == stamp
+    assert not list((out / "points").glob(".*"))  # no staging left behind
+    run_sweep(load_sweep(f), tmp_path / "straight", workers=1)
+    straight = _files(tmp_path / "straight")
+    killed = _files(out)
+    assert killed.keys() == straight.keys()
+    differ = {k for k in killed if killed[k] != straight[k]}
+    assert differ == set(), differ

@@ -83,6 +83,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--spawn", action="store_true", help="with --rerun: open the rerun viewer")
     p.add_argument(
+        "--reduce",
+        action="store_true",
+        help="write per-step statistics (stats.parquet) and per-replicate metrics instead of "
+        "trajectories, in bounded memory (aggregate model)",
+    )
+    p.add_argument(
         "--quiet", "-q", action="store_true", help="no progress bar, no report on stdout"
     )
     p.set_defaults(func=run)
@@ -236,6 +242,12 @@ def run(args: argparse.Namespace) -> int:
         check_rrd_beside_results(args.rerun, out)
         results_dir.check_file_target(args.rerun, "--rerun")  # another directory's files
         results_dir.will_write(out, args.rerun)  # a recording inside --out is swarmsim's
+    if getattr(args, "reduce", False):  # streams: no (R, T+1, 2N) levels in memory
+        if args.rerun is not None:
+            raise SwarmsimError("--reduce writes no trajectories to record: drop --rerun")
+        from swarmsim.cli.run_reduce import run_reduced
+
+        return run_reduced(args, scenario, out)
     steps = scenario.steps if args.steps is None else args.steps
     _check_memory(args.replicates, steps, scenario.factory.n_buffers)
     bound = material_bound(scenario, steps)

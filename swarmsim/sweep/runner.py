@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from swarmsim.reduction import LevelStats, StatsAccumulator, stats_frame
 from swarmsim.sweep import executors as ex
 from swarmsim.sweep.metrics import ensemble_row
 from swarmsim.sweep.overrides import split_key
@@ -166,21 +167,28 @@ def _run(
                 futures[fut] = (p.index, task.chunk)
                 by_point.setdefault(p.index, []).append(fut)
         arrived: dict[int, dict[int, ChunkOutput]] = {}
+        accs: dict[int, StatsAccumulator] = {}
         for fut in as_completed(futures):
             index, chunk = futures.pop(fut)
             if states[index]["state"] == "failed":
                 continue
             point = spec.points[index]
             try:
-                arrived.setdefault(index, {})[chunk] = fut.result()
-                bar.update(arrived[index][chunk].metrics.shape[0])
+                got = fut.result()
+                if spec.reduce:  # merged at once (in chunk order): chunks' stats are not kept
+                    accs.setdefault(index, StatsAccumulator()).add(chunk, got.stats)
+                    got.stats = None
+                arrived.setdefault(index, {})[chunk] = got
+                bar.update(got.metrics.shape[0])
                 if len(arrived[index]) < n_chunks:
                     continue
                 chunks = arrived.pop(index)
-                _finish_point(spec, store, point, [chunks[c] for c in range(n_chunks)])
+                stats = accs.pop(index).result() if spec.reduce else None
+                _finish_point(spec, store, point, [chunks[c] for c in range(n_chunks)], stats)
                 states[index] = {"state": "done"}
             except Exception as exc:  # the point fails; the others go on
                 arrived.pop(index, None)
+                accs.pop(index, None)
                 for other in by_point[index]:
                     other.cancel()
                 states[index] = {
@@ -208,7 +216,11 @@ def _describe(overrides: dict[str, Any]) -> str:
 
 
 def _finish_point(
-    spec: SweepSpec, store: SweepStore, point: Point, outs: list[ChunkOutput]
+    spec: SweepSpec,
+    store: SweepStore,
+    point: Point,
+    outs: list[ChunkOutput],
+    stats: LevelStats | None = None,
 ) -> None:
     """Assemble a point from its chunks (in replicate order) and write its directory."""
     scenario = point.scenario
@@ -225,10 +237,7 @@ def _finish_point(
         "design": outs[0].design.to_dict(),
     }
     if spec.reduce:
-        from swarmsim.sweep.reduce import merge_stats
-
-        stats = merge_stats([o.stats for o in outs])
-        tables: dict[str, Any] = {"stats": stats.frame()}
+        tables: dict[str, Any] = {"stats": stats_frame(stats)}
         summary.update(
             {
                 "reduced": True,

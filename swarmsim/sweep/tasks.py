@@ -107,7 +107,7 @@ def run_task(task: Task) -> ChunkOutput:
     metrics = replicate_metrics(scenario, result.levels, balance, task.first)
     out = ChunkOutput(task.point, task.chunk, task.first, metrics, design=result.design)
     if task.reduce:
-        from swarmsim.sweep.reduce import LevelStats
+        from swarmsim.reduction import LevelStats
 
         out.stats = LevelStats.from_levels(np.asarray(result.levels))
     else:
