@@ -16,7 +16,8 @@ from swarmsim.scenario import load_scenario, resolve_scenario
 from swarmsim.theory.design import design
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
-ALL_FILES = sorted(SCENARIOS.rglob("*.toml"))
+# scenarios/sweeps/ holds sweep files (tests/test_sweep_example.py), not scenarios
+ALL_FILES = sorted(p for p in SCENARIOS.rglob("*.toml") if "sweeps" not in p.parts)
 
 # Table 1: law, L, delay (fixed steps, or the range of per-route draws), d_n, passivity.
 TABLE_1 = {

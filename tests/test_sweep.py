@@ -267,7 +267,6 @@ chunk = 100
 
 
 def test_a_sweep_killed_with_sigkill_resumes_to_the_same_dataset(tmp_path):
-    import os
     import signal
     import subprocess
     import sys

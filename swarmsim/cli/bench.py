@@ -17,7 +17,7 @@ from swarmsim.io import write_json
 
 __all__ = ["SUITES", "register", "run"]
 
-SUITES = ("aggregate", "vehicles", "recording")
+SUITES = ("aggregate", "vehicles", "recording", "sweep")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "plot", help="plot the stock levels of a results directory", description=__doc__
     )
     p.add_argument(
-        "dir", type=Path, metavar="DIR", help="a results directory written by `swarmsim run`"
+        "dir", type=Path, metavar="DIR", help="a results directory of `swarmsim run` or `swarmsim sweep`"
     )
     p.add_argument("--out", type=Path, help="PNG file (default DIR/levels.png)")
     p.add_argument(
@@ -82,6 +82,9 @@ def _title_and_disturbances(directory: Path) -> tuple[str, tuple]:
 def run(args: argparse.Namespace) -> int:
     from swarmsim.plotting import DPI, figure_levels
 
+    if (args.dir / "manifest.json").is_file():  # a sweep's directory: its map
+        return _plot_sweep(args)
+
     path = args.dir / "trajectories.parquet"
     from swarmsim.results_dir import check_file_target  # never one of the results' files
 
@@ -108,4 +111,15 @@ def run(args: argparse.Namespace) -> int:
     with atomic_path(out, ".png.tmp") as tmp:
         fig.savefig(tmp, dpi=DPI, format="png")
     print(out)
+    return 0
+
+
+def _plot_sweep(args: argparse.Namespace) -> int:
+    from swarmsim.sweep.result import plot_directory
+
+    try:
+        png = plot_directory(args.dir, args.out)
+    except (OSError, ValueError, KeyError) as exc:
+        raise SwarmsimError(f"{args.dir}: cannot draw this sweep ({exc})") from None
+    print(f"wrote {png}")
     return 0

@@ -24,7 +24,12 @@ def register(sub: argparse._SubParsersAction) -> None:
             "succeeded, 1 when some failed."
         ),
     )
-    p.add_argument("sweep_file", metavar="SWEEP.toml", type=Path, help="the sweep file")
+    p.add_argument(
+        "sweep_file",
+        metavar="SWEEP.toml",
+        type=Path,
+        help="a sweep file, or a shipped example such as sweeps/gain-deadzone",
+    )
     p.add_argument("--out", type=Path, help="results directory (default results/sweeps/<name>)")
     where = p.add_mutually_exclusive_group()
     where.add_argument(

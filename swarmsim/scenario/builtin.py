@@ -19,6 +19,8 @@ __all__ = ["builtin_names", "builtin_root", "resolve_scenario"]
 
 _PACKAGE = "swarmsim._scenarios"
 _SUFFIX = ".toml"
+#: Folder of the shipped example sweep files (``swarmsim sweep``): not scenarios.
+SWEEPS_FOLDER = "sweeps"
 
 
 def _repo_folder() -> Path:
@@ -53,7 +55,11 @@ def builtin_names() -> list[str]:
     root = builtin_root()
     if root is None:
         return []
-    return sorted(p.relative_to(root).with_suffix("").as_posix() for p in root.rglob(f"*{_SUFFIX}"))
+    return sorted(
+        p.relative_to(root).with_suffix("").as_posix()
+        for p in root.rglob(f"*{_SUFFIX}")
+        if p.relative_to(root).parts[0] != SWEEPS_FOLDER
+    )
 
 
 def _special_kind(path: Path) -> str | None:

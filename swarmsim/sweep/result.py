@@ -97,6 +97,50 @@ class SweepResult:
         return plot_points(self.points, self.spec.keys, metric, x, y)
 
 
+#: Metrics ``swarmsim plot DIR`` draws for a sweep: how far from consensus the levels end
+#: (stability) and how much they move in the fluctuation window (performance).
+MAP_METRICS = ("spread_final", "fluctuation")
+
+
+def plot_directory(directory: Path, target: Path | None = None) -> Path:
+    """Draw a sweep's results directory: one row of panels per metric of
+    :data:`MAP_METRICS`, over its first two swept keys (panels per value of the others), the
+    region where the design certifies stability outlined. Returns the PNG written
+    (default ``DIR/sweep.png``)."""
+    from swarmsim.io import atomic_path
+
+    manifest = json.loads((directory / "manifest.json").read_text())
+    table = directory / "points.parquet"
+    if not table.is_file():
+        raise FileNotFoundError(f"{table}: not found; the sweep has not finished (run it again)")
+    points = pd.read_parquet(table)
+    keys = tuple(manifest["keys"])
+    done = points[points["state"] == "done"]
+    if done.empty:
+        raise ValueError(f"{directory}: no point of the sweep has finished")
+    certified = done["design_verdict"] != "violated" if "design_verdict" in done else None
+    # the axes: the first two numeric swept keys (a key such as control.law makes panels)
+    numeric = [k for k in keys if pd.api.types.is_numeric_dtype(done[k])]
+    axes_keys = (numeric + [k for k in keys if k not in numeric])[:2]
+    x, y = [*axes_keys, None][:2]
+    from matplotlib.figure import Figure
+
+    fig = Figure(layout="constrained")
+    subs = fig.subfigures(len(MAP_METRICS), 1, squeeze=False)[:, 0]
+    panels = 1
+    for sub, m in zip(subs, MAP_METRICS, strict=True):
+        panels = _draw_into(sub, done, keys, m, certified, x, y)
+    fig.set_size_inches(5.6 * panels, 4.4 * len(MAP_METRICS) + 0.4)
+    fig.suptitle(
+        f"sweep {Path(manifest['sweep_file']).name}: scenario {manifest['scenario']}, "
+        f"{manifest['replicates']} replicates per point (mean, 95% CI half-width)"
+    )
+    target = target or directory / "sweep.png"
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=150, format="png")
+    return target
+
+
 def plot_points(
     points: pd.DataFrame,
     keys: tuple[str, ...] | list[str],
@@ -108,6 +152,16 @@ def plot_points(
     """See :meth:`SweepResult.plot`. ``certified`` (bool per row, optional) outlines the
     points whose design satisfies the stability condition."""
     from matplotlib.figure import Figure
+
+    fig = Figure(layout="constrained")
+    n = _draw_into(fig, points, keys, metric, certified, x, y)
+    fig.set_size_inches(5.2 * n, 4.2)
+    return fig
+
+
+def _draw_into(fig, points, keys, metric, certified, x=None, y=None) -> int:
+    """Draw the panels of :func:`plot_points` into ``fig`` (a Figure or SubFigure); returns
+    the number of panels."""
 
     keys = list(keys)
     col = f"{metric}_mean"
@@ -128,7 +182,6 @@ def plot_points(
         if not rest
         else [(g if isinstance(g, tuple) else (g,), f) for g, f in points.groupby(rest, sort=False)]
     )
-    fig = Figure(figsize=(5.2 * len(groups), 4.2), layout="constrained")
     axes = fig.subplots(1, len(groups), squeeze=False)[0]
     for ax, (values, frame) in zip(axes, groups, strict=True):
         title = ", ".join(f"{k} = {v}" for k, v in zip(rest, values, strict=True))
@@ -141,8 +194,8 @@ def plot_points(
             ax.set_ylabel(f"{metric} (mean, 95% CI)")
         else:
             _heatmap(fig, ax, frame, metric, x, y, None if certified is None else certified)
-        ax.set_title(title or metric)
-    return fig
+        ax.set_title(f"{metric}: {title}" if title else metric)
+    return len(groups)
 
 
 def _heatmap(fig, ax, frame: pd.DataFrame, metric: str, x: str, y: str, certified) -> None:
@@ -167,14 +220,29 @@ def _heatmap(fig, ax, frame: pd.DataFrame, metric: str, x: str, y: str, certifie
         for idx, row in frame.iterrows():
             mask[ys.index(row[y]), xs.index(row[x])] = bool(certified.loc[idx])
         if mask.any():
-            # the region where the design's condition holds: its boundary, cell edges
-            ax.contour(
-                np.arange(len(xs)), np.arange(len(ys)), mask.astype(float), levels=[0.5],
-                colors="red", linewidths=2,
-            )  # fmt: skip
-            ax.plot([], [], color="red", label="stability condition holds inside")
-            ax.legend(loc="upper right", fontsize=7)
-    ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else str(v) for v in xs])
-    ax.set_yticks(range(len(ys)), [f"{v:g}" if isinstance(v, float) else str(v) for v in ys])
+            # the region where the design's condition holds: the cell edges on its boundary
+            segs = []
+            for i, j in zip(*np.nonzero(mask), strict=True):
+                for di, dj, edge in (
+                    (-1, 0, ((j - 0.5, j + 0.5), (i - 0.5, i - 0.5))),
+                    (1, 0, ((j - 0.5, j + 0.5), (i + 0.5, i + 0.5))),
+                    (0, -1, ((j - 0.5, j - 0.5), (i - 0.5, i + 0.5))),
+                    (0, 1, ((j + 0.5, j + 0.5), (i - 0.5, i + 0.5))),
+                ):
+                    a, b = i + di, j + dj
+                    inside = 0 <= a < mask.shape[0] and 0 <= b < mask.shape[1]
+                    if not (inside and mask[a, b]):
+                        segs.append(edge)
+            for k, (xs_, ys_) in enumerate(segs):
+                ax.plot(
+                    xs_, ys_, color="red", linewidth=2.5,
+                    label="design certifies stability inside" if k == 0 else None,
+                )  # fmt: skip
+            ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
+    ylabels = [f"{v:g}" if isinstance(v, float) else str(v) for v in ys]
+    if y == "control.delta" and "delta_min" in frame and frame["delta_min"].nunique() == 1:
+        dmin = float(frame["delta_min"].iloc[0])  # the dead zone as a multiple of (47)'s bound
+        ylabels = [f"{v:.3g} ({float(v) / dmin:.2g} dmin)" for v in ys]
+    ax.set_yticks(range(len(ys)), ylabels)
     ax.set_xlabel(x)
     ax.set_ylabel(y)

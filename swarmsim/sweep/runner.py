@@ -254,6 +254,10 @@ def _finish_point(
         "point": point.index,
         **_key_values(spec, point),
         **ensemble_row(metrics),
+        # the design's verdict on the stability condition, so a map can draw where it holds
+        "design_verdict": summary["design"]["verdict"],
+        "design_margin": summary["design"]["margin"],
+        "delta_min": summary["design"]["delta_min"],
         "state": "done",
     }
     store.write_point(point, summary, tables, metrics, row)

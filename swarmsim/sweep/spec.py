@@ -15,8 +15,9 @@
     [[points]]                      # explicit points, after the grid's
     "control.gain" = 1.0
 
-Points are numbered from 0: the grid's first (last key varying fastest), then ``[[points]]``
-in file order. Every point is validated like a scenario file when the sweep is loaded, so a
+``[[grid]]`` (an array of tables) gives several products, one after the other. Points are
+numbered from 0: the grid's first (last key varying fastest), then ``[[points]]`` in file
+order. Every point is validated like a scenario file when the sweep is loaded, so a
 bad value fails the sweep before anything runs, naming the point, the key and the value.
 """
 
@@ -32,11 +33,12 @@ from typing import Any
 
 from swarmsim.errors import ScenarioError
 from swarmsim.scenario import resolve_scenario
+from swarmsim.scenario.builtin import SWEEPS_FOLDER, builtin_root
 from swarmsim.scenario.checks import Checker
 from swarmsim.scenario.model import Scenario
 from swarmsim.sweep.overrides import apply_overrides
 
-__all__ = ["MODELS", "Point", "SweepSpec", "load_sweep", "make_sweep"]
+__all__ = ["MODELS", "Point", "SweepSpec", "load_sweep", "make_sweep", "resolve_sweep"]
 
 MODELS = ("aggregate", "vehicle")
 #: Default replicates per task. Fixed by the sweep, not by the executor: reduced statistics
@@ -137,9 +139,24 @@ def _flatten(table: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def resolve_sweep(name_or_path: str | Path) -> Path:
+    """An existing file, or a shipped example named ``sweeps/<name>`` (``.toml`` optional)."""
+    path = Path(name_or_path).expanduser()
+    if path.is_file():
+        return path
+    root = builtin_root()
+    name = str(name_or_path).strip("/").removesuffix(".toml")
+    if root is not None and name.startswith(f"{SWEEPS_FOLDER}/"):
+        candidate = root / f"{name}.toml"
+        if candidate.is_file():
+            return candidate
+    return path  # reported as unreadable by load_sweep
+
+
 def load_sweep(path: str | Path) -> SweepSpec:
-    """Read and validate the sweep file ``path``; every point's scenario is built."""
-    path = Path(path)
+    """Read and validate the sweep file ``path`` (or a shipped example such as
+    ``sweeps/gain-deadzone``); every point's scenario is built."""
+    path = resolve_sweep(path)
     source = str(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -236,15 +253,23 @@ def _base_table(ctx: Checker, value: Any, base_dir: Path | None) -> tuple[dict, 
 def _point_overrides(ctx: Checker, table: dict[str, Any]) -> list[dict[str, Any]]:
     """The overrides of each point: the grid's product, then the explicit points."""
     out: list[dict[str, Any]] = []
-    grid = _flatten(ctx.table("grid", table.get("grid", {})))
-    for key, values in grid.items():
-        if not isinstance(values, list) or not values:
-            ctx.fail(f"grid.{key}", values, "a non-empty list of values (one per grid line)")
-    if grid:
-        names = list(grid)
-        out.extend(
-            dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values())
-        )
+    raw = table.get("grid", {})
+    # [grid] is one product; [[grid]] tables are several, their points one after the other
+    grids = (
+        [("grid", raw)]
+        if isinstance(raw, dict)
+        else [(f"grid[{k}]", g) for k, g in enumerate(ctx.array_of_tables("grid", raw), start=1)]
+    )
+    for where, g in grids:
+        grid = _flatten(ctx.table(where, g))
+        for key, values in grid.items():
+            if not isinstance(values, list) or not values:
+                ctx.fail(f"{where}.{key}", values, "a non-empty list of values (one per grid line)")
+        if grid:
+            names = list(grid)
+            out.extend(
+                dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values())
+            )
     for k, item in enumerate(ctx.array_of_tables("points", table.get("points", [])), start=1):
         over = _flatten(item)
         if not over:
