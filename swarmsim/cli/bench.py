@@ -52,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
     rows: list[dict] = []
     t0 = time.perf_counter()
     for suite in args.suite:
-        home = f"swarmsim.bench.{suite}" if suite == "recording" else f"swarmsim.{suite}.bench"
+        moved = ("recording", "sweep")  # suites already in swarmsim/bench/
+        home = f"swarmsim.bench.{suite}" if suite in moved else f"swarmsim.{suite}.bench"
         mod = importlib.import_module(home)
         for row in mod.run_benchmarks(quick=args.quick):
             row = {"suite": suite, **row}

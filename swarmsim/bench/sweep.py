@@ -1,4 +1,4 @@
-"""Benchmarks of runs at scale (``swarmsim bench --suite sweep``): issue 10, item 8.
+"""Benchmarks of runs at scale (``swarmsim bench --suite sweep``): sweeps, reductions, workers.
 
 Every figure is measured in a fresh subprocess (its own peak memory, no warm caches from
 another case), the compared pairs one right after the other on the same machine:

@@ -1,0 +1,30 @@
+"""The sweep benchmark suite (issue 10, item 8): rows well formed (quick, slow marker),
+every target met (bench marker: `swarmsim bench --suite sweep` reports the same rows)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from swarmsim.bench.sweep import TARGETS, run_benchmarks
+
+KEYS = {"name", "value", "unit", "target", "ok", "note"}
+
+
+@pytest.mark.slow
+def test_quick_rows_are_well_formed():
+    rows = run_benchmarks(quick=True)
+    assert len(rows) == len(TARGETS)
+    assert all(set(r) == KEYS for r in rows)
+    assert all(math.isfinite(r["value"]) and r["value"] > 0 for r in rows)
+    assert all(r["ok"] is None and r["target"] for r in rows)  # quick: shown, not judged
+
+
+@pytest.mark.bench
+def test_sweep_targets():
+    """End to end >= 1e8 (full) and 2e8 (reduced) buffer-steps/s, case 2-2, R = 10^4; a
+    sweep >= 0.8x one run; vehicle level 2 workers >= 1.7x one; 10^5 reduced < 1 GiB."""
+    rows = run_benchmarks()
+    assert all(r["ok"] is not None for r in rows)
+    assert all(r["ok"] for r in rows), [r for r in rows if not r["ok"]]
