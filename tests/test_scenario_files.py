@@ -17,7 +17,9 @@ from swarmsim.theory.design import design
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 # scenarios/sweeps/ holds sweep files (tests/test_sweep_example.py), not scenarios
-ALL_FILES = sorted(p for p in SCENARIOS.rglob("*.toml") if "sweeps" not in p.parts)
+ALL_FILES = sorted(
+    p for p in SCENARIOS.rglob("*.toml") if p.relative_to(SCENARIOS).parts[0] != "sweeps"
+)
 
 # Table 1: law, L, delay (fixed steps, or the range of per-route draws), d_n, passivity.
 TABLE_1 = {

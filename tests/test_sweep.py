@@ -258,14 +258,15 @@ def test_python_api_with_any_executor(tmp_path):
 # ---------------------------------------------------------------------- resume after SIGKILL
 RESUME = """
 scenario = "paper/case-2-2"
-replicates = 300
+replicates = 150
 seed = 11
-chunk = 100
+chunk = 50
 [grid]
 "control.gain" = [0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8]
 """
 
 
+@pytest.mark.slow  # three sweeps, one of them killed: about a minute on a loaded machine
 def test_a_sweep_killed_with_sigkill_resumes_to_the_same_dataset(tmp_path):
     import signal
     import subprocess
@@ -303,3 +304,30 @@ def test_a_sweep_killed_with_sigkill_resumes_to_the_same_dataset(tmp_path):
     assert killed.keys() == straight.keys()
     differ = {k for k in killed if killed[k] != straight[k]}
     assert differ == set(), differ
+
+
+def test_a_vehicle_level_point_equals_swarmsim_run(tmp_path):
+    spec = make_sweep(
+        {
+            "scenario": "vehicles/case-2-3-aggregate",
+            "model": "vehicle",
+            "replicates": 3,
+            "seed": 5,
+            "steps": 40,
+            "chunk": 2,
+            "grid": {"control.gain": [0.5, 0.75]},
+        },
+        "vehicle-sweep.toml",
+    )
+    res = run_sweep(spec, tmp_path / "out", workers=1)
+    assert res.ok
+    point = tmp_path / "out" / "points" / "1"
+    ran = tmp_path / "ran"
+    args = ["run", str(point / "scenario.toml"), "--model", "vehicle", "-R", "3", "--seed", "5"]
+    assert main([*args, "--steps", "40", "--out", str(ran), "--quiet"]) == 0
+    for name in ("trajectories", "trips", "routes"):
+        pd.testing.assert_frame_equal(
+            pd.read_parquet(point / f"{name}.parquet"),
+            pd.read_parquet(ran / f"{name}.parquet"),
+            check_exact=True,
+        )

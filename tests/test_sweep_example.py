@@ -58,3 +58,4 @@ def test_a_small_version_of_the_example_runs_and_plots(tmp_path, capsys):
     fig = res.plot("spread_final", "control.gain", "control.delta")
     assert len(fig.axes) == 4  # a panel per procedure, each with its colour bar
     assert "dmin" in fig.axes[0].get_yticklabels()[0].get_text()
+    assert fig.axes[0].get_xticklabels()[0].get_text() == "0.5"

@@ -86,8 +86,9 @@ class SweepResult:
             raise IndexError(
                 f"point = {index}: the sweep has points 0..{len(self.spec.points) - 1}"
             )
-        if self.points.loc[index, "state"] != "done":
-            raise ValueError(f"point {index} did not finish: {self.points.loc[index, 'error']}")
+        row = self.points.loc[index]
+        if row["state"] != "done":
+            raise ValueError(f"point {index} did not finish: {row.get('error', row['state'])}")
         return PointResult(self.out / "points" / str(index))
 
     def plot(self, metric: str, x: str | None = None, y: str | None = None):
@@ -211,9 +212,10 @@ def _heatmap(fig, ax, frame: pd.DataFrame, metric: str, x: str, y: str, certifie
     fig.colorbar(im, ax=ax, label=f"{metric} (ensemble mean)")
     for i, j in itertools.product(range(len(ys)), range(len(xs))):
         if np.isfinite(grid[i, j]):
+            ink = "black" if im.norm(grid[i, j]) > 0.6 else "white"  # readable on the colour
             ax.text(
                 j, i, f"{grid[i, j]:.3g}\n±{half[i, j]:.2g}", ha="center", va="center",
-                fontsize=7, color="white",
+                fontsize=7, color=ink,
             )  # fmt: skip
     if certified is not None:
         mask = np.zeros_like(grid, dtype=bool)
@@ -233,16 +235,15 @@ def _heatmap(fig, ax, frame: pd.DataFrame, metric: str, x: str, y: str, certifie
                     inside = 0 <= a < mask.shape[0] and 0 <= b < mask.shape[1]
                     if not (inside and mask[a, b]):
                         segs.append(edge)
-            for k, (xs_, ys_) in enumerate(segs):
-                ax.plot(
-                    xs_, ys_, color="red", linewidth=2.5,
-                    label="design certifies stability inside" if k == 0 else None,
-                )  # fmt: skip
-            ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
+            for xs_, ys_ in segs:
+                ax.plot(xs_, ys_, color="red", linewidth=2.5)
+            ax.set_xlabel(f"{x}   (red outline: the design certifies stability)")
+    ax.set_xticks(range(len(xs)), [f"{v:g}" if isinstance(v, float) else str(v) for v in xs])
     ylabels = [f"{v:g}" if isinstance(v, float) else str(v) for v in ys]
     if y == "control.delta" and "delta_min" in frame and frame["delta_min"].nunique() == 1:
         dmin = float(frame["delta_min"].iloc[0])  # the dead zone as a multiple of (47)'s bound
         ylabels = [f"{v:.3g} ({float(v) / dmin:.2g} dmin)" for v in ys]
     ax.set_yticks(range(len(ys)), ylabels)
-    ax.set_xlabel(x)
+    if not ax.get_xlabel():
+        ax.set_xlabel(x)
     ax.set_ylabel(y)
