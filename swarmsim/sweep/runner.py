@@ -115,12 +115,14 @@ def run_sweep(
     from swarmsim.sweep.result import SweepResult
 
     store = SweepStore(out, spec)
-    store.open()
-    try:
-        with ExitStack() as stack:
-            if executor is None:
-                executor, threads = stack.enter_context(open_executor(workers, dask))
-            states = _run(spec, store, executor, threads, progress)
+    store.check()  # before starting workers
+    with ExitStack() as stack:
+        # the executor first: a scheduler that cannot be reached leaves no directory behind
+        if executor is None:
+            executor, threads = stack.enter_context(open_executor(workers, dask))
+        store.open()
+        stack.callback(store.close)
+        states = _run(spec, store, executor, threads, progress)
         rows = []
         for p in spec.points:
             if states[p.index]["state"] == "done":
@@ -129,8 +131,6 @@ def run_sweep(
                 rows.append({"point": p.index, **_key_values(spec, p), **states[p.index]})
         frame = store.write_points_table(rows)
         store.write_manifest(states)
-    finally:
-        store.close()
     return SweepResult(Path(out), spec, frame)
 
 

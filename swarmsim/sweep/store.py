@@ -56,8 +56,16 @@ class SweepStore:
 
     # ------------------------------------------------------------------ opening
     def open(self) -> None:
-        """Check that ``out`` is new, empty or this sweep's; take its lock; remove staging
-        left by a killed run. SwarmsimError otherwise."""
+        """:meth:`check`, then create ``out``, take its lock and remove staging left by a
+        killed run."""
+        self.check()
+        self.points_dir.mkdir(parents=True, exist_ok=True)
+        self._lock()
+        for stale in self.points_dir.glob(".*.partial"):
+            shutil.rmtree(stale, ignore_errors=True)
+
+    def check(self) -> None:
+        """SwarmsimError unless ``out`` is absent, empty or this sweep's (changes nothing)."""
         out = self.out
         if out.exists() and not out.is_dir():
             raise SwarmsimError(f"--out {out}: exists and is not a directory")
@@ -78,10 +86,6 @@ class SweepStore:
                     f"{old.get('sweep_file')!r}, fingerprint {old.get('fingerprint')}, this one "
                     f"{self.spec.fingerprint()}); name another --out to keep both"
                 )
-        self.points_dir.mkdir(parents=True, exist_ok=True)
-        self._lock()
-        for stale in self.points_dir.glob(".*.partial"):
-            shutil.rmtree(stale, ignore_errors=True)
 
     def _lock(self) -> None:
         try:
