@@ -66,8 +66,9 @@ def test_files_of_other_commands_and_of_older_results_are_protected_too(tmp_path
     (sweep / "manifest.json").write_text(json.dumps({"fingerprint": "abc", "points": {}}))
     (sweep / "points.csv").write_text("point\n0\n")
     for name in ("points.csv", "manifest.json"):
-        assert main(["plot", str(results), "--out", str(sweep / name)]) == 2
-        _refused(capsys, "--out", name)
+        for drawn in (results, sweep):  # a run's figure, or the sweep's own map
+            assert main(["plot", str(drawn), "--out", str(sweep / name)]) == 2
+            _refused(capsys, "--out", name)
     assert (sweep / "points.csv").read_text() == "point\n0\n"
 
 

@@ -82,13 +82,14 @@ def _title_and_disturbances(directory: Path) -> tuple[str, tuple]:
 def run(args: argparse.Namespace) -> int:
     from swarmsim.plotting import DPI, figure_levels
 
+    if args.out is not None:  # never one of the results' files (a run's, a sweep's, ...)
+        from swarmsim.results_dir import check_file_target
+
+        check_file_target(args.out, "--out")
     if (args.dir / "manifest.json").is_file():  # a sweep's directory: its map
         return _plot_sweep(args)
 
     path = args.dir / "trajectories.parquet"
-    from swarmsim.results_dir import check_file_target  # never one of the results' files
-
-    check_file_target(args.out or args.dir / "levels.png", "--out")
     if not path.is_file():
         raise SwarmsimError(
             f"{path}: not found; DIR must be a results directory written by `swarmsim run`"
