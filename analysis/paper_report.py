@@ -259,9 +259,19 @@ def _dependence(res: PaperResult) -> list[str]:
         )
         lines.append(f"Dead zones of the cases involved (delta): {deltas}.")
 
+        def verdict(c, metric: str) -> str:
+            row = claims[(claims.claim == c.key) & (claims.judged_by == metric)]
+            return str(row.verdict.iloc[0]) if len(row) else ""
+
         def pattern(c) -> bool:
+            """The sentence below holds for claim ``c``: supported by fluctuation, not by spread,
+            and the wider dead zone moves less and sits further apart."""
             a, b = res.cases[c.a], res.cases[c.b]
             if _delta(a) == _delta(b):
+                return False
+            if verdict(c, "fluctuation") != "supported" or verdict(c, "spread_window") == (
+                "supported"
+            ):
                 return False
             wide, narrow = (a, b) if _delta(a) > _delta(b) else (b, a)
             ew, en = wide.estimates, narrow.estimates

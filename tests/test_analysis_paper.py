@@ -7,6 +7,8 @@ the fluctuation and the spread metric are asserted to do so.
 
 from __future__ import annotations
 
+import re
+
 import pandas as pd
 import pytest
 
@@ -121,3 +123,26 @@ def test_mass_balance_holds_in_every_case(small):
     # The aggregate model conserves material (buffers + in transit) to rounding.
     for case, run in small.cases.items():
         assert run.per_replicate["mass_balance_error"].max() < 1e-9, case
+
+
+def test_interpretive_sentence_is_borne_out_by_the_verdicts(small):
+    # The report says "In 'A', 'B' ... the case with the wider dead zone ... the claim holds for
+    # how much the levels move and not for how far apart they sit" only where this run's
+    # verdicts and means say so.
+    from swarmsim.analysis.claims import CLAIMS
+    from swarmsim.analysis.paper_report import report_markdown
+
+    text = report_markdown(small)
+    line = next(x for x in text.splitlines() if "the case with the wider dead zone" in x)
+    named = re.findall(r"'([^']+)'", line.split(" the case with the wider dead zone")[0])
+    assert named  # at 60 replicates the ensembles resolve several such claims
+    by_text = {c.text: c for c in CLAIMS}
+    c = small.claims
+    for t in named:
+        claim = by_text[t]
+        assert verdict(c, claim.key, "fluctuation") == "supported", t
+        assert verdict(c, claim.key, "spread_window") != "supported", t
+        a, b = small.cases[claim.a], small.cases[claim.b]
+        wide, narrow = (a, b) if max(a.design["delta"]) > max(b.design["delta"]) else (b, a)
+        assert wide.estimates["fluctuation"].mean < narrow.estimates["fluctuation"].mean
+        assert wide.estimates["spread_window"].mean > narrow.estimates["spread_window"].mean
