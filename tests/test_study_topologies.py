@@ -28,15 +28,23 @@ def test_registry_names_the_module() -> None:
 
 
 def test_cyclic_rows_follow_the_design(small_study) -> None:
-    c = small_study.cyclic.set_index("scenario")
-    line, grid = c.loc["topologies/line-procedure1"], c.loc["topologies/grid-procedure1"]
-    assert not line["shares_buffers"] and grid["shares_buffers"]
+    c = small_study.cyclic
+    line = c[c.scenario == "topologies/line-procedure1"]
+    grid = c[c.scenario == "topologies/grid-procedure1"]
+    assert list(line.variant) == list(grid.variant)
+    assert len(line) == 1 + len(topo.UNIFORM_GAINS)
     # On a line (47) is diagonal: the cyclic formula 2 max gamma_m is admissible.
-    assert line["cyclic_formula"] >= line["delta_min"] - 1e-12
-    assert line["verdict"] == "cyclic formula admissible"
-    # On the grid it is below delta_min, so the drift search ran and reported a number.
-    assert grid["cyclic_formula"] < grid["delta_min"]
-    assert np.isfinite(grid["max_drift"])
+    assert not line.shares_buffers.any()
+    assert (line.cyclic_formula >= line.delta_min - 1e-12).all()
+    assert (line.verdict == "cyclic formula admissible").all()
+    # On the grid it is below delta_min, so the drift search ran and reported a number, and
+    # the control at delta_min found no positive drift (Prop. 5).
+    assert grid.shares_buffers.all()
+    assert (grid.cyclic_formula < grid.delta_min).all()
+    assert np.isfinite(grid.max_drift).all() and grid.control_holds.all()
+    # Strong controllers with the paper's uniform gains: the cyclic formula is unsafe there.
+    strong = grid[grid.variant == f"h = {topo.UNIFORM_H}, L = {max(topo.UNIFORM_GAINS)}"]
+    assert strong.verdict.iloc[0].startswith("unsafe") and strong.max_drift.iloc[0] > 0
 
 
 def test_scaling_rows_have_cis_around_their_means(small_study) -> None:

@@ -287,6 +287,31 @@ def _random(
     return np.hstack([x, random_history(n, plant.D, scenario.factory.n_routes, rng).reshape(n, -1)])
 
 
+def boundary_levels(x: np.ndarray, design: Design, rng: np.random.Generator) -> np.ndarray:
+    """The states ``x`` (``(n, 2N)``) with their deviation from the mean rescaled so that
+    their k-th largest ratio ``|y_c^e| / delta_e`` (k = 1, 2 or 3 at random) is just above 1.
+
+    A positive drift needs routes that act while their imbalance barely clears the dead zone:
+    there the slack of (46) is smallest, and routes sharing a buffer push it together. Random
+    levels rarely land there. Rescaling the deviation keeps the mean and scales every ``y_c``
+    alike (``B^T 1 = 0``). States of designs without a dead zone are returned unchanged.
+    """
+    dz = design.controllers.delta
+    if not (dz > 0).any():
+        return x
+    centre = LEVEL_RANGE / 2.0
+    dev = x - x.mean(axis=1, keepdims=True)
+    y_c = -(design.factory.B.T @ dev.T).T
+    ratio = np.where(dz > 0, np.abs(y_c) / np.where(dz > 0, dz, 1.0), 0.0)
+    ranked = -np.sort(-ratio, axis=1)
+    k = rng.integers(0, min(3, ranked.shape[1]), size=x.shape[0])
+    kth = ranked[np.arange(x.shape[0]), k]
+    scale = np.where(
+        kth > 0, (1.0 + rng.uniform(0.0, 0.05, x.shape[0])) / np.where(kth > 0, kth, 1.0), 1.0
+    )
+    return np.clip(centre + dev * scale[:, None], 0.0, LEVEL_RANGE)
+
+
 def _adversarial(prob: _Problem, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Maximize the drift from each start (Powell within the bounds); the found states,
     their drifts and the evaluations used."""
@@ -405,6 +430,8 @@ def drift_checks(
             )
         )
         rnd = _random(scenario, plant, key, random_states, rng)
+        if key in ("prop6", "prop7"):
+            rnd[::2] = boundary_levels(rnd[::2], design, rng)  # half of them near the dead zones
         d_rnd = prob.drift(rnd)
         out.append(_result(prob, "random", rnd, d_rnd, {"seed": seed}, scenario))
         # Multi-start: the worst random states and the worst visited one, plus fresh random ones.

@@ -34,9 +34,11 @@ from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis import metrics as mt
 from swarmsim.analysis.checks import VIOLATED, drift_checks
 from swarmsim.analysis.stats import mean_ci
+from swarmsim.factory import Factory
 from swarmsim.scenario import load_scenario
 from swarmsim.scenario.builtin import builtin_names
 from swarmsim.scenario.loader import parse_scenario
+from swarmsim.scenario.model import Scenario
 from swarmsim.theory import design
 
 __all__ = [
@@ -72,42 +74,66 @@ def _shares_buffers(B) -> bool:
     return bool(np.any((btb.row != btb.col) & (btb.data != 0)))
 
 
+#: Gains of the uniform-gain variants: the controllers act harder at the dead zone's edge as
+#: ``L`` grows (``u_c = f(L delta)``), which is where the cyclic formula's missing margin shows.
+UNIFORM_H = 0.1
+UNIFORM_GAINS = (0.3, 0.75, 2.0)
+
+
+def _variants(sc: Scenario) -> list[tuple[str, Scenario]]:
+    """The scenario as its file designs it, and with every gain ``h = 0.1`` (the paper's) at
+    each of :data:`UNIFORM_GAINS` (atan normalizer), the graph, delays and levels unchanged."""
+    factory = Factory.from_graph(sc.factory.to_graph(), h=UNIFORM_H)
+    uniform = dataclasses.replace(sc, factory=factory)
+    out = [("as in the file", sc)]
+    for gain in UNIFORM_GAINS:
+        spec = dataclasses.replace(sc.control, gain=gain, normalizer="arctan", theta_max=None)
+        out.append((f"h = {UNIFORM_H}, L = {gain}", dataclasses.replace(uniform, control=spec)))
+    return out
+
+
+def _worst(sc: Scenario, dsg, seed: int) -> tuple[float, str, bool]:
+    """The largest exact drift the drift checks find on ``dsg``, where, and whether it is a
+    violation (positive beyond rounding)."""
+    results = [r for r in drift_checks(sc, dsg, seed=seed) if r.margin is not None]
+    worst = min(results, key=lambda r: r.margin)
+    return -float(worst.margin), worst.name, worst.verdict == VIOLATED
+
+
 def cyclic_formula_rows(seed: int = 0, names: list[str] | None = None) -> pd.DataFrame:
-    """Per factory of ``scenarios/topologies/``: ``delta_min`` of (47), the cyclic formula, and
-    the largest exact drift found with ``delta`` set to the cyclic formula (positive: unsafe)."""
+    """Per factory of ``scenarios/topologies/`` and variant (:func:`_variants`): ``delta_min``
+    of (47), the cyclic formula ``2 max gamma_m``, and the largest exact drift the drift checks
+    find with ``delta`` set to each (positive at the cyclic formula: unsafe; at ``delta_min``
+    it must not be, which the study checks as a control)."""
     rows = []
     for name in names or [n for n in builtin_names() if n.startswith("topologies/")]:
-        sc = load_scenario(name)
-        base = design(sc.factory, sc.control, sc.transport.delays)
-        cyclic = base.network.cyclic_formula
-        row = {
-            "scenario": name,
-            "law": sc.control.law,
-            "pps": sc.factory.n_pp,
-            "routes": sc.factory.n_routes,
-            "shares_buffers": _shares_buffers(sc.factory.B),
-            "delta_min": base.network.delta_min,
-            "cyclic_formula": cyclic,
-            "max_drift": math.nan,
-            "where": "",
-            "verdict": "",
-        }
-        trial = design(
-            sc.factory, dataclasses.replace(sc.control, delta=cyclic), sc.transport.delays
-        )
-        if trial.network.holds:
-            row["verdict"] = "cyclic formula admissible"
-        else:
-            results = [r for r in drift_checks(sc, trial, seed=seed) if r.margin is not None]
-            worst = min(results, key=lambda r: r.margin)
-            row["max_drift"] = -float(worst.margin)
-            row["where"] = f"{worst.name}"
-            row["verdict"] = (
-                "unsafe: positive drift found"
-                if worst.verdict == VIOLATED
-                else "no violation found"
+        for variant, sc in _variants(load_scenario(name)):
+            base = design(sc.factory, sc.control, sc.transport.delays)
+            cyclic = base.network.cyclic_formula
+            row = {
+                "scenario": name,
+                "variant": variant,
+                "law": sc.control.law,
+                "pps": sc.factory.n_pp,
+                "routes": sc.factory.n_routes,
+                "shares_buffers": _shares_buffers(sc.factory.B),
+                "delta_min": base.network.delta_min,
+                "cyclic_formula": cyclic,
+                "max_drift": math.nan,
+                "where": "",
+                "verdict": "cyclic formula admissible",
+                "max_drift_at_delta_min": math.nan,
+                "control_holds": True,
+            }
+            trial = design(
+                sc.factory, dataclasses.replace(sc.control, delta=cyclic), sc.transport.delays
             )
-        rows.append(row)
+            if not trial.network.holds:
+                row["max_drift"], row["where"], bad = _worst(sc, trial, seed)
+                row["verdict"] = "unsafe: positive drift found" if bad else "no violation found"
+                drift, _, bad_control = _worst(sc, base, seed)
+                row["max_drift_at_delta_min"], row["control_holds"] = drift, not bad_control
+            rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -214,27 +240,48 @@ def report(study: TopologiesStudy) -> str:
         "## 1. The cyclic formula where routes share buffers",
         "",
         "Each factory of `scenarios/topologies/` is designed again with `delta` from the cyclic",
-        "formula `2 max gamma_m` instead of `delta_min` of (47), and the drift checks (exact",
-        "one-step drift at visited, random and adversarial states) look for a state where the",
-        "storage function grows in expectation.",
+        "formula `2 max gamma_m` instead of `delta_min` of (47), as its file sets it and with",
+        f"every gain `h = {UNIFORM_H}` (the paper's) at control gains L = "
+        f"{', '.join(str(g) for g in UNIFORM_GAINS)} (atan). The drift checks (exact one-step",
+        "drift at visited, random, dead-zone-boundary and adversarial states) look for a state",
+        "where the storage function grows in expectation; the same search at `delta_min` is the",
+        "control (Prop. 5 says it finds none).",
         "",
-        "| scenario | law | shares buffers | delta_min | cyclic formula | largest drift found | verdict |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| scenario | variant | shares buffers | delta_min | cyclic formula | largest drift at the cyclic formula | verdict | largest drift at delta_min |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in c.itertuples():
         drift = "" if math.isnan(r.max_drift) else f"{r.max_drift:+.4g} ({r.where})"
+        ctrl = "" if math.isnan(r.max_drift_at_delta_min) else f"{r.max_drift_at_delta_min:+.3g}"
         lines.append(
-            f"| {r.scenario} | {r.law} | {'yes' if r.shares_buffers else 'no'} | "
-            f"{r.delta_min:.4f} | {r.cyclic_formula:.4f} | {drift} | {r.verdict} |"
+            f"| {r.scenario} | {r.variant} | {'yes' if r.shares_buffers else 'no'} | "
+            f"{r.delta_min:.4f} | {r.cyclic_formula:.4f} | {drift} | {r.verdict} | {ctrl} |"
         )
+    shared_names = sorted(set(shared["scenario"]))
+    unsafe_names = sorted(set(unsafe["scenario"]))
+    failed_controls = c[~c["control_holds"]]
+    by_variant = [
+        f"{v}: {int((unsafe['variant'] == v).sum())} of {int((shared['variant'] == v).sum())}"
+        for v in dict.fromkeys(c["variant"])
+    ]
     lines += [
         "",
-        f"Of the {len(shared)} factories whose routes share buffers, the cyclic formula is unsafe "
-        f"(a state of positive drift was found) in {len(unsafe)}"
-        + (f": {', '.join(unsafe['scenario'])}." if len(unsafe) else "."),
-        f"Where no route shares a buffer ({', '.join(c[~c['shares_buffers']]['scenario'])}) "
+        f"Of the {len(shared_names)} factories whose routes share buffers, the cyclic formula is "
+        f"unsafe (a state of positive drift was found) in {len(unsafe_names)} for at least one "
+        f"variant; per variant, {'; '.join(by_variant)}. The violation needs controllers that "
+        "act hard right at the dead zone's edge (a large `f(L delta)`) and little slack in the "
+        "local dissipativity, which unequal gains give (`2 max gamma_m` exceeds what most routes "
+        "need) and small uniform gains take away.",
+        f"Where no route shares a buffer ({', '.join(sorted(set(c[~c['shares_buffers']]['scenario'])))}) "
         "`B^T Gamma B` is diagonal with entries `gamma^s + gamma^d <= 2 max gamma_m`, so the "
         "cyclic formula is admissible (with unequal gains it is above `delta_min`).",
+        (
+            "At `delta_min` the search found no positive drift in any case (the control holds)."
+            if failed_controls.empty
+            else "At `delta_min` the search found a positive drift in "
+            + ", ".join(f"{r.scenario} ({r.variant})" for r in failed_controls.itertuples())
+            + ": a defect to investigate, since Prop. 5 excludes it."
+        ),
         "",
         "## 2. Scaling with the factory's size",
         "",
