@@ -7,6 +7,7 @@ The flat API (``import swarmsim as ss``; reference in ``docs/api.md``)::
     res = ss.simulate(sc, replicates=200, seed=4)   # model="aggregate" | "vehicle"
     res.to_pandas(); res.to_xarray(); res.plot(); res.summary()
     ss.design(sc); ss.check(sc); ss.compare(sc, replicates=100)
+    ss.sweep("paper/case-2-2", {"control.gain": [0.5, 0.75]}, replicates=100)  # docs/scaling.md
 
 Every name here is imported when first used (PEP 562), so ``import swarmsim`` loads neither
 NumPy nor SciPy, pandas, numba, matplotlib or rerun, and never selects a matplotlib backend.
@@ -38,6 +39,9 @@ _LAZY: dict[str, str] = {
     "design": "swarmsim.api",
     "check": "swarmsim.api",
     "compare": "swarmsim.api",
+    # a subpackage whose attribute "sweep" is itself, and callable: swarmsim.sweep(...) runs a
+    # sweep and swarmsim.sweep.run_sweep(...) is there too, whichever import came first
+    "sweep": "swarmsim.sweep",
     # the types they return
     "Scenario": "swarmsim.scenario.model",
     "AggregateResult": "swarmsim.aggregate.result",

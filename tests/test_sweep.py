@@ -331,3 +331,22 @@ def test_a_vehicle_level_point_equals_swarmsim_run(tmp_path):
             pd.read_parquet(ran / f"{name}.parquet"),
             check_exact=True,
         )
+
+
+def test_the_flat_api_name_is_the_callable_package_whichever_import_comes_first():
+    import subprocess
+    import sys
+
+    code = (
+        "import swarmsim{first}\n"
+        "import swarmsim.sweep as pkg\n"
+        "assert swarmsim.sweep is pkg and callable(pkg) and pkg.run_sweep and pkg.load_sweep\n"
+        "from swarmsim.sweep import sweep\n"
+        "assert sweep is pkg\n"
+        "print('ok')\n"
+    )
+    for first in ("", "\nswarmsim.sweep", ".sweep"):
+        out = subprocess.run(
+            [sys.executable, "-c", code.format(first=first)], capture_output=True, text=True
+        )
+        assert out.stdout.strip() == "ok", out.stderr

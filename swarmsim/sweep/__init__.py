@@ -3,7 +3,7 @@
 :func:`load_sweep` reads a sweep file (:mod:`swarmsim.sweep.spec`), :func:`run_sweep` runs it
 on any ``concurrent.futures.Executor`` into a results directory
 (:mod:`swarmsim.sweep.store`), resuming an interrupted run, and :func:`sweep` does both from
-Python arguments. Point ``p``'s replicates are bit for bit those of ``swarmsim run`` of the
+Python arguments (``swarmsim.sweep(...)``: the package is callable). Point ``p``'s replicates are bit for bit those of ``swarmsim run`` of the
 scenario with ``p``'s overrides, the same seed and the same number of replicates.
 """
 
@@ -30,10 +30,11 @@ __all__ = [
     "open_executor",
     "run_sweep",
     "sweep",
+    "sweep_scenario",
 ]
 
 
-def sweep(
+def sweep_scenario(
     scenario: str | Path,
     grid: Mapping[str, Sequence[Any]] | None = None,
     replicates: int = 100,
@@ -75,11 +76,14 @@ def sweep(
 
 
 class _CallableModule(types.ModuleType):
-    """``swarmsim.sweep`` is this package and, called, the function :func:`sweep`: the flat
+    """``swarmsim.sweep`` is this package and, called, :func:`sweep_scenario`: the flat
     API's ``swarmsim.sweep(...)`` and ``swarmsim.sweep.run_sweep(...)`` both work."""
 
     def __call__(self, *args: Any, **kwargs: Any) -> SweepResult:
-        return sweep(*args, **kwargs)
+        return sweep_scenario(*args, **kwargs)
 
 
 sys.modules[__name__].__class__ = _CallableModule
+#: ``from swarmsim.sweep import sweep`` and the flat API's lazy ``swarmsim.sweep`` give this
+#: package itself (callable), so the attribute is the same object however it was reached.
+sweep = sys.modules[__name__]
