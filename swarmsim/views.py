@@ -47,10 +47,18 @@ class RunResult(Protocol):
     def summary(self) -> dict[str, Any]: ...
 
 
+def late_disturbances(scenario, steps: int) -> list[int]:
+    """1-based indices of the scenario's disturbances that fall after step ``steps``: a run
+    of ``steps`` steps never applies them."""
+    return [k for k, d in enumerate(scenario.disturbances, start=1) if d.step > steps]
+
+
 def summary_header(result: RunResult) -> dict[str, Any]:
     """The first keys of ``summary.json``: what was run (scenario, model, replicates, seed,
-    steps), the wall time of the simulation (seconds) and the design block."""
+    steps), the wall time of the simulation (seconds) and the design block; plus
+    ``disturbances_not_applied`` (1-based) when the run stopped before some of them."""
     sc = result.scenario
+    late = late_disturbances(sc, result.steps)
     return {
         "scenario": sc.name,
         "source": sc.source,
@@ -60,6 +68,7 @@ def summary_header(result: RunResult) -> dict[str, Any]:
         "steps": result.steps,
         "wall_s": float(result.wall_s),
         "design": result.design.to_dict(),
+        **({"disturbances_not_applied": late} if late else {}),
     }
 
 

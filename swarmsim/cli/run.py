@@ -22,6 +22,7 @@ from swarmsim.cli.run_rerun import check_rrd_beside_results, record_replicate
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
 from swarmsim.recording.inputs import check_rrd_target, check_samples_per_step
+from swarmsim.views import late_disturbances
 
 __all__ = ["register", "run"]
 
@@ -156,11 +157,6 @@ def _check_detail_and_workers(args: argparse.Namespace) -> None:
         )
 
 
-def late_disturbances(scenario, steps: int) -> list[int]:
-    """1-based indices of the scenario's disturbances that fall after step ``steps``."""
-    return [k for k, d in enumerate(scenario.disturbances, start=1) if d.step > steps]
-
-
 def _check_against_scenario(args: argparse.Namespace, scenario) -> None:
     """The options that must agree with the scenario.
 
@@ -268,9 +264,6 @@ def _run(args: argparse.Namespace, scenario, out: Path) -> int:
         result = simulate(args, scenario, update)
     _check_balance(result, scenario)
     summary = result.summary()  # summary.json is what result.summary() gives a notebook
-    late = late_disturbances(scenario, steps)
-    if late:  # the file's disturbances that this shortened run never applied (1-based)
-        summary["disturbances_not_applied"] = late
     # The aggregate model's trajectories are written block by block: as one tidy frame
     # they would take about three times the memory of the levels.
     tables = getattr(result, "batched_tables", result.tables)()
