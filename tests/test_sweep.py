@@ -262,7 +262,7 @@ replicates = 150
 seed = 11
 chunk = 50
 [grid]
-"control.gain" = [0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8]
+"control.gain" = [0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9]
 """
 
 
@@ -289,7 +289,9 @@ def test_a_sweep_killed_with_sigkill_resumes_to_the_same_dataset(tmp_path):
     proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     finished = sorted(p.name for p in (out / "points").iterdir() if (p / "point.json").exists())
-    assert "0" in finished and len(finished) < 8, finished  # killed part way
+    # killed part way (16 points: even a test process descheduled for a few seconds on a
+    # loaded machine kills the sweep before its end)
+    assert "0" in finished and len(finished) < 16, finished
     assert not (out / "points.csv").exists()
     manifest = json.loads((out / "manifest.json").read_text())  # whole, though killed
     assert {p["state"] for p in manifest["points"]} <= {"done", "pending"}
