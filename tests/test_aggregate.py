@@ -256,7 +256,7 @@ def test_one_step_mean_is_the_expected_actuator_output():
 
 
 def test_large_cycle_stays_sparse():
-    from swarmsim.aggregate.bench import _cycle_scenario
+    from swarmsim.bench.aggregate import _cycle_scenario
 
     sc = _cycle_scenario(100_000)
     assert sc.factory.B.nnz == 2 * sc.factory.n_routes

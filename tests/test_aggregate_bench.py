@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from swarmsim.aggregate.bench import run_benchmarks
+from swarmsim.bench.aggregate import run_benchmarks
 
 KEYS = {"name", "value", "unit", "target", "ok", "note"}
 

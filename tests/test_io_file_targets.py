@@ -99,8 +99,8 @@ def test_bench_json_never_overwrites_results_and_is_refused_before_the_work(
 
     real = importlib.import_module
 
-    def suites(name, *args):  # the benchmark suites only (swarmsim.<suite>.bench)
-        return fake if name == "swarmsim.aggregate.bench" else real(name, *args)
+    def suites(name, *args):  # the benchmark suites only (swarmsim.bench.SUITES)
+        return fake if name == "swarmsim.bench.aggregate" else real(name, *args)
 
     monkeypatch.setattr(importlib, "import_module", suites)
     before = _listing(results)

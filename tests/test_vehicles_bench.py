@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from swarmsim.bench.vehicles import busy_scenario, loaded_ring_scenario, run_benchmarks
 from swarmsim.vehicles import simulate_vehicles
-from swarmsim.vehicles.bench import busy_scenario, loaded_ring_scenario, run_benchmarks
 
 
 @pytest.mark.bench

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from swarmsim.benchmarks import bench_row
+from swarmsim.bench import bench_row
 
 __all__ = ["bench_scenario_toml", "run_benchmarks"]
 

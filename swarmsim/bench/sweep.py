@@ -25,7 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from swarmsim.benchmarks import bench_row
+from swarmsim.bench import bench_row
 
 __all__ = ["TARGETS", "run_benchmarks"]
 

@@ -1,7 +1,8 @@
 """``swarmsim bench``: the speed and memory benchmarks, measured side by side in one run.
 
-Each suite is a module ``swarmsim.<suite>.bench`` with ``run_benchmarks(quick) -> list[dict]``;
-each entry has ``name``, ``value``, ``unit``, ``target`` (or None), ``ok`` (or None), ``note``.
+Each suite is one module registered in ``swarmsim.bench.SUITES``, with
+``run_benchmarks(quick) -> list[dict]``; each entry has ``name``, ``value``, ``unit``,
+``target`` (or None), ``ok`` (or None), ``note``.
 """
 
 from __future__ import annotations
@@ -13,11 +14,10 @@ import sys
 import time
 from pathlib import Path
 
+from swarmsim.bench import SUITES
 from swarmsim.io import write_json
 
 __all__ = ["SUITES", "register", "run"]
-
-SUITES = ("aggregate", "vehicles", "recording", "sweep")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--suite",
         nargs="*",
-        choices=SUITES,
+        choices=list(SUITES),
         default=list(SUITES),
         help="suites to run (default all)",
     )
@@ -52,9 +52,7 @@ def run(args: argparse.Namespace) -> int:
     rows: list[dict] = []
     t0 = time.perf_counter()
     for suite in args.suite:
-        moved = ("recording", "sweep")  # suites already in swarmsim/bench/
-        home = f"swarmsim.bench.{suite}" if suite in moved else f"swarmsim.{suite}.bench"
-        mod = importlib.import_module(home)
+        mod = importlib.import_module(SUITES[suite])
         for row in mod.run_benchmarks(quick=args.quick):
             row = {"suite": suite, **row}
             rows.append(row)

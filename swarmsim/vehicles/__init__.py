@@ -8,9 +8,9 @@ Modules: :mod:`~swarmsim.vehicles.config` (the ``[vehicles]`` table),
 :mod:`~swarmsim.vehicles.floor` (clock, PP and route processes),
 :mod:`~swarmsim.vehicles.aggregate_mode`, :mod:`~swarmsim.vehicles.physical` (the two
 modes), :mod:`~swarmsim.vehicles.fleet` (the physical floor's fleet policy), :mod:`~swarmsim.vehicles.transit` (trip times), :mod:`~swarmsim.vehicles.guidance`
-(scalar controller and compensator), :mod:`~swarmsim.vehicles.simulate` (replicates,
-workers), :mod:`~swarmsim.vehicles.result` (tables, summary),
-:mod:`~swarmsim.vehicles.bench` (benchmarks).
+(the laws, scalar: route guidance and PP sensors), :mod:`~swarmsim.vehicles.buffer` (the
+physical floor's buffers), :mod:`~swarmsim.vehicles.simulate` (replicates, workers),
+:mod:`~swarmsim.vehicles.result` (tables, summary). Benchmarks: :mod:`swarmsim.bench.vehicles`.
 """
 
 from swarmsim.vehicles.config import MODES, TRANSIT_MODELS, Breakdowns, TransitSpec, VehicleConfig

@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 
-from swarmsim.benchmarks import bench_row
+from swarmsim.bench import bench_row
 
 __all__ = ["CASES", "run_benchmarks"]
 
@@ -92,7 +92,7 @@ def _measure(name: str, backend: str) -> dict:
 
 def _in_subprocess(name: str, backend: str) -> dict:
     code = (
-        "import json,sys; from swarmsim.aggregate.bench import _measure; "
+        "import json,sys; from swarmsim.bench.aggregate import _measure; "
         f"print(json.dumps(_measure({name!r}, {backend!r})))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

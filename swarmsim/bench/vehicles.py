@@ -12,7 +12,7 @@ In one run:
 (d) a 200-PP random factory with 5,000 vehicles over 300 steps: wall time (target < 60 s)
     and peak memory (target < 1 GiB), measured in a fresh subprocess (``ru_maxrss``).
 
-``python -m swarmsim.vehicles.bench`` prints the table; ``python -m swarmsim.vehicles.bench
+``python -m swarmsim.bench.vehicles`` prints the table; ``python -m swarmsim.bench.vehicles
 big`` runs (d) alone and prints its JSON (what the subprocess does).
 """
 
@@ -28,7 +28,7 @@ import networkx as nx
 import numpy as np
 import simpy
 
-from swarmsim.benchmarks import bench_row
+from swarmsim.bench import bench_row
 from swarmsim.control.spec import ControlSpec
 from swarmsim.factory import Factory, cycle, random_factory
 from swarmsim.scenario.model import Scenario, TransportSpec
@@ -293,7 +293,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         )
         return rows
     out = subprocess.run(
-        [sys.executable, "-m", "swarmsim.vehicles.bench", "big"],
+        [sys.executable, "-m", "swarmsim.bench.vehicles", "big"],
         capture_output=True,
         text=True,
         check=True,
