@@ -7,6 +7,8 @@ import hashlib
 import io
 import math
 import re
+import subprocess
+import sys
 import tokenize
 from pathlib import Path
 
@@ -22,7 +24,7 @@ PACKAGE = Path(swarmsim.__file__).parent
 
 #: Code that defines a normalizer, the dead zone or the compensator's weights per lag.
 LAW_PATTERNS = {
-    "atan": re.compile(r"\b(math\.atan|np\.arctan|numpy\.arctan|_ATAN_P)\b"),
+    "atan": re.compile(r"\b(math\.atan|np\.arctan|numpy\.arctan|_TAN_3PI_8)\b"),
     "tanh": re.compile(r"\b(math\.tanh|np\.tanh|numpy\.tanh)\b"),
     "saturation": re.compile(
         r"theta\s*/\s*[\w.]*theta_max|min\(\s*1\.0\s*,\s*max\(\s*-1\.0|clip\([^)]*-1\.0\s*,\s*1\.0"
@@ -96,9 +98,9 @@ def test_atan_within_two_ulp_and_odd():
 
 @pytest.mark.parametrize("name", laws.NORMALIZERS)
 def test_compiled_paths_run_the_plain_definition_bit_for_bit(name):
-    """The numba scalar (vehicle level), the ufunc (NumPy paths) and the plain Python law
-    give the same bits, dead-zone edges included."""
-    from swarmsim.control.jit import guidance, guidance_ufunc
+    """The numba ufunc (the NumPy paths; the kernel compiles the same code) and the plain
+    Python law (the vehicle level) give the same bits, dead-zone edges included."""
+    from swarmsim.control.jit import guidance_ufunc, normalize_ufunc
 
     rng = np.random.default_rng(11)
     kind = laws.normalizer_code(name, 2.0)
@@ -109,13 +111,24 @@ def test_compiled_paths_run_the_plain_definition_bit_for_bit(name):
     plain = np.array(
         [laws.guidance(a, g, d, kind, 2.0) for a, g, d in zip(y, gain, delta, strict=True)]
     )
-    scalar = np.array(
-        [guidance(a, g, d, kind, 2.0) for a, g, d in zip(y, gain, delta, strict=True)]
-    )
-    vec = guidance_ufunc()(y, gain, delta, kind, 2.0)
-    np.testing.assert_array_equal(scalar, plain)
-    np.testing.assert_array_equal(vec, plain)
+    np.testing.assert_array_equal(guidance_ufunc()(y, gain, delta, kind, 2.0), plain)
     assert np.count_nonzero(plain == 0.0) > 10 and np.all(plain[-4:-2] != 0.0)
+    theta = y * gain
+    np.testing.assert_array_equal(
+        normalize_ufunc()(kind, theta, 2.0), [laws.normalize(kind, v, 2.0) for v in theta]
+    )
+
+
+def test_the_vehicle_level_runs_the_plain_law_without_numba():
+    """A vehicle-level process never loads numba (about 50 MB and a fraction of a second)."""
+    code = (
+        "import sys; from swarmsim.scenario.loader import load_scenario; "
+        "from swarmsim.vehicles import simulate_vehicles; "
+        "simulate_vehicles(load_scenario('paper/case-2-3'), replicates=1, seed=1, steps=20); "
+        "print('numba' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_route_controllers_apply_the_law():

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from swarmsim.control import RouteControllers
-from swarmsim.control.jit import guidance
+from swarmsim.control.laws import guidance
 from swarmsim.control.spec import ControlSpec
 from swarmsim.factory import Factory, line
 from swarmsim.scenario.model import Flow, Scenario, TransportSpec
@@ -33,7 +33,7 @@ def test_scalar_guidance_matches_route_controllers(normalizer):
     y[:5] = ctl.delta  # on the dead-zone edge: outside (|y| < delta is inside)
     want = ctl.guidance(y)
     got = np.array([[guidance(v, *route_law(ctl, e)) for e, v in enumerate(row)] for row in y])
-    np.testing.assert_array_equal(got, want)  # the same compiled law, scalar and vectorized
+    np.testing.assert_array_equal(got, want)  # one law: plain Python and its ufunc agree
     assert np.count_nonzero(got == 0.0) > 0  # the dead zone was exercised
 
 

@@ -3,9 +3,7 @@
 
 * Registered with ``numba.extending.register_jitable``, the plain functions become callable
   from compiled code: the aggregate step loop (:mod:`swarmsim.aggregate.kernel`) calls them
-  and numba inlines them there.
-* :data:`guidance` is the scalar guidance compiled for calls from Python (the vehicle
-  level's route processes).
+  and numba inlines them there (:data:`guidance`, :data:`compensator_output`).
 * :func:`guidance_ufunc` and :func:`normalize_ufunc` are NumPy ufuncs built from the same
   functions (``out=`` and ``where=`` work), for the array paths: the NumPy reference backend
   and :class:`~swarmsim.control.RouteControllers`.
@@ -30,17 +28,16 @@ from swarmsim.theory import compensator
 
 __all__ = ["LAWS_DIGEST", "compensator_output", "guidance", "guidance_ufunc", "normalize_ufunc"]
 
-for _f in (laws.atan, laws.normalize, laws.in_dead_zone, laws.guidance):
+for _f in (laws.atan, laws.normalize):
     register_jitable(inline="always")(_f)
+#: The guidance of :func:`swarmsim.control.laws.guidance`, callable from compiled code.
+guidance = register_jitable(inline="always")(laws.guidance)
 #: The compensator output (41-a), callable from compiled code.
 compensator_output = register_jitable(inline="always")(compensator.compensator_output)
 
 LAWS_DIGEST = hashlib.sha256(
     b"".join(Path(m.__file__).read_bytes() for m in (laws, compensator))
 ).hexdigest()
-
-#: ``guidance(y, gain, delta, kind, theta_max)`` compiled, for scalar calls from Python.
-guidance = numba.njit(cache=True)(laws.guidance)
 
 
 @cache

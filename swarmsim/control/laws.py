@@ -3,11 +3,11 @@
 Every function here is a plain scalar function of floats (``math`` and arithmetic only), so
 that it means the same thing everywhere it runs:
 
-* called from Python as it stands (tests, small scalar uses);
-* compiled by numba into the aggregate step loop and the vehicle level's route processes,
-  and vectorized by numba into NumPy ufuncs for the array paths
-  (:mod:`swarmsim.control.jit`; this module imports no numba, so loading a scenario does
-  not pay for it).
+* called from Python as it stands: the vehicle level's route processes evaluate one route
+  at a time, and a call into compiled code would cost more than it saves (and load numba,
+  about 50 MB and a fraction of a second, into every vehicle-level process);
+* compiled by numba into the aggregate step loop, and vectorized by numba into NumPy ufuncs
+  for the array paths (:mod:`swarmsim.control.jit`; this module imports no numba).
 
 A new normalizer is one edit here: a code in :data:`NORMALIZERS` and a branch in
 :func:`normalize`. The delay compensator's output, the other law a controller reads, is
@@ -25,7 +25,6 @@ __all__ = [
     "TANH",
     "atan",
     "guidance",
-    "in_dead_zone",
     "normalize",
     "normalizer_code",
 ]
@@ -40,22 +39,22 @@ _TWO_OVER_PI = 2.0 / math.pi
 # (Cephes coefficients; within 2 ulp of atan over the reals). libm's atan costs about three
 # times as much in the compiled step loop, where it dominates a step whose routes are all
 # outside their dead zones; one approximation for every path keeps the paths bit-identical.
-_ATAN_P = (
-    -8.750608600031904122785e-1,
-    -1.615753718733365076637e1,
-    -7.500855792314704667340e1,
-    -1.228866684490136173410e2,
-    -6.485021904942025371773e1,
-)
-_ATAN_Q = (
-    2.485846490142306297962e1,
-    1.650270098316988542046e2,
-    4.328810604912902668951e2,
-    4.853903996359136964868e2,
-    1.945506571482613964425e2,
-)
+# Plain float constants, not tuples: cheaper to read from Python, frozen the same by numba.
+_P0 = -8.750608600031904122785e-1
+_P1 = -1.615753718733365076637e1
+_P2 = -7.500855792314704667340e1
+_P3 = -1.228866684490136173410e2
+_P4 = -6.485021904942025371773e1
+_Q0 = 2.485846490142306297962e1
+_Q1 = 1.650270098316988542046e2
+_Q2 = 4.328810604912902668951e2
+_Q3 = 4.853903996359136964868e2
+_Q4 = 1.945506571482613964425e2
 _TAN_3PI_8 = 2.41421356237309504880
 _MOREBITS = 6.123233995736765886130e-17
+_HALF_MOREBITS = 0.5 * _MOREBITS
+_PI_2 = math.pi / 2
+_PI_4 = math.pi / 4
 
 
 def atan(x: float) -> float:
@@ -67,19 +66,19 @@ def atan(x: float) -> float:
         x = -x
         sign = -1.0
     if x > _TAN_3PI_8:
-        base = math.pi / 2
+        base = _PI_2
         extra = _MOREBITS
         x = -1.0 / x
     elif x > 0.66:
-        base = math.pi / 4
-        extra = 0.5 * _MOREBITS
+        base = _PI_4
+        extra = _HALF_MOREBITS
         x = (x - 1.0) / (x + 1.0)
     else:
         base = 0.0
         extra = 0.0
     z = x * x
-    p = (((_ATAN_P[0] * z + _ATAN_P[1]) * z + _ATAN_P[2]) * z + _ATAN_P[3]) * z + _ATAN_P[4]
-    q = ((((z + _ATAN_Q[0]) * z + _ATAN_Q[1]) * z + _ATAN_Q[2]) * z + _ATAN_Q[3]) * z + _ATAN_Q[4]
+    p = (((_P0 * z + _P1) * z + _P2) * z + _P3) * z + _P4
+    q = ((((z + _Q0) * z + _Q1) * z + _Q2) * z + _Q3) * z + _Q4
     z = x * z * p / q + x
     return sign * (base + (z + extra))
 
@@ -97,18 +96,14 @@ def normalize(kind: int, theta: float, theta_max: float) -> float:
     return min(1.0, max(-1.0, theta / theta_max))
 
 
-def in_dead_zone(y: float, delta: float) -> bool:
-    """True inside the dead zone of (33): ``|y| < delta`` (``delta = 0``: never)."""
-    return abs(y) < delta
-
-
 def guidance(y: float, gain: float, delta: float, kind: int, theta_max: float) -> float:
-    """A route's guidance ``u_c = f(L y_c)``, 0 inside the dead zone.
+    """A route's guidance ``u_c = f(L y_c)``, 0 inside the dead zone ``|y_c| < delta`` of (33)
+    (``delta = 0``: no dead zone).
 
     ``y``: the imbalance signal ``y_c`` (units of material); ``gain``: ``L`` (1 / units);
     ``delta``: the dead zone's half-width (units); ``kind``, ``theta_max``: the normalizer.
     """
-    if in_dead_zone(y, delta):
+    if abs(y) < delta:
         return 0.0
     return normalize(kind, gain * y, theta_max)
 

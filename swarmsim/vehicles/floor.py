@@ -29,7 +29,7 @@ from collections.abc import Sequence
 import numpy as np
 import simpy
 
-from swarmsim.control.jit import guidance
+from swarmsim.control.laws import guidance
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 from swarmsim.vehicles.config import VehicleConfig

@@ -1,8 +1,8 @@
 """What the vehicle level's PP sensors publish and how a route reads it: the laws, scalar.
 
 The vehicle level runs one SimPy process per route and per PP, so each evaluates the laws on
-one number at a time: a route's guidance is the compiled scalar form of
-:func:`swarmsim.control.laws.guidance` (:func:`route_law`), a PP's sensor the Prop. 8
+one number at a time: a route's guidance is :func:`swarmsim.control.laws.guidance` with the
+route's parameters (:func:`route_law`), a PP's sensor the Prop. 8
 compensator output :func:`swarmsim.theory.compensator.compensator_output` on a ring of its
 own dispatches (:class:`LocalSensor`). Neither is written out here.
 """
@@ -16,7 +16,7 @@ __all__ = ["LocalSensor", "route_law"]
 
 
 def route_law(controllers: RouteControllers, e: int) -> tuple[float, float, int, float]:
-    """The arguments after ``y`` of :data:`swarmsim.control.jit.guidance` for route ``e``
+    """The arguments after ``y`` of :func:`swarmsim.control.laws.guidance` for route ``e``
     (0-based): ``(gain, delta, kind, theta_max)``."""
     return (
         float(controllers.gain[e]),
