@@ -17,6 +17,7 @@ SUITES = {
     "vehicles": "swarmsim.bench.vehicles",
     "recording": "swarmsim.bench.recording",
     "sweep": "swarmsim.bench.sweep",
+    "startup": "swarmsim.bench.startup",
 }
 
 

@@ -21,9 +21,7 @@ __all__ = ["SUITES", "register", "run"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "bench", help="run the benchmarks (speed, memory) and report them", description=__doc__
-    )
+    p = sub.add_parser("bench", description=__doc__)
     p.add_argument(
         "--suite",
         nargs="*",

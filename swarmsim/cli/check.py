@@ -24,7 +24,6 @@ __all__ = ["register", "run"]
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "check",
-        help="check Props. 4-9 on a scenario's design (exit 0 holds, 1 violated, 2 error)",
         description=(
             "Check OSP (46), the network condition (47), the local certificates (Procedure 1, "
             "Prop. 8), the drift of Props. 6/7/9 at visited, random and adversarial states, and "

@@ -32,7 +32,6 @@ __all__ = ["register", "run"]
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "compare",
-        help="compare the vehicle level with the aggregate model (and sweep a physical floor)",
         description=(
             "Run ensembles of the vehicle level and of the aggregate model and say whether the "
             "aggregate model predicts the vehicle level (its ensemble-mean levels within --tolerance "

@@ -15,7 +15,6 @@ __all__ = ["format_design", "register", "run"]
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "design",
-        help="show the controller design and its certificate",
         description="Run the scenario's design procedure and print gamma_m, delta, delta_min and the margin of (47).",
     )
     add_scenario_argument(p)

@@ -1,4 +1,10 @@
-"""The ``swarmsim`` command: one subcommand per module of :mod:`swarmsim.cli`."""
+"""The ``swarmsim`` command: one subcommand per module of :mod:`swarmsim.cli`.
+
+Only the module of the command being run is imported: ``swarmsim --help`` and ``swarmsim
+list`` then start without NumPy, SciPy, pandas, numba, matplotlib or rerun (``swarmsim bench
+--suite startup`` measures it). The one-line help of each command, shown by ``swarmsim
+--help``, is therefore written here, in :data:`COMMANDS`, and nowhere else.
+"""
 
 from __future__ import annotations
 
@@ -6,26 +12,109 @@ import argparse
 import contextlib
 import importlib
 import os
+import re
 import sys
 from collections.abc import Sequence
 
-from swarmsim import results_dir, signals
+from swarmsim import __version__, results_dir, signals
 from swarmsim.errors import SwarmsimError
 
-__all__ = ["COMMANDS", "build_parser", "main"]
+__all__ = ["COMMANDS", "build_parser", "main", "plain_text", "select_headless_backend"]
 
-#: Subcommand modules, in the order ``swarmsim --help`` lists them.
-COMMANDS = ("run", "sweep", "design", "plot", "list", "bench", "check", "compare", "paper", "study", "rerun")
+#: ``(command, one-line help)`` in the order ``swarmsim --help`` lists them: finding a
+#: scenario, running and looking at it, judging a design, comparing and sweeping, the paper,
+#: then the tools. Command ``X`` is the module ``swarmsim.cli.X`` with ``register(sub)``.
+COMMANDS: tuple[tuple[str, str], ...] = (
+    ("list", "list the built-in scenarios"),
+    ("run", "simulate a scenario (aggregate model or vehicle level)"),
+    ("plot", "plot the stock levels of a results directory"),
+    ("design", "show the controller design and its certificate"),
+    ("check", "check Props. 4-9 on a scenario's design (exit 0 holds, 1 violated, 2 error)"),
+    ("compare", "compare the vehicle level with the aggregate model (and sweep a physical floor)"),
+    ("sweep", "run a scenario over a grid of parameter values (many replicates per point)"),
+    ("paper", "reproduce the paper's Figs. 9-11 and Table 1 with ensembles, and judge its claims"),
+    ("study", "run a study beyond the paper and write its data, figures and report"),
+    ("rerun", "record a results directory as a rerun .rrd file"),
+    ("bench", "run the benchmarks (speed, memory, startup) and report them"),
+)
+
+_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`~?([^`]+)`")  # :mod:`x`, :py:func:`~x.y`
+_LITERAL = re.compile(r"``([^`]+)``")
+_INTERPRETED = re.compile(r"`([^`]+)`")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _role_text(m: re.Match) -> str:
+    # :mod:`~a.b.c` shows as "c" in Sphinx; :mod:`a.b.c` as "a.b.c"
+    return m.group(1).rsplit(".", 1)[-1] if "`~" in m.group(0) else m.group(1)
+
+
+def plain_text(text: str | None) -> str | None:
+    """``text`` without reStructuredText markup (roles, ``literals``, `interpreted text`):
+    help texts are read in a terminal, where the markup is noise."""
+    if not text:
+        return text
+    text = _ROLE.sub(_role_text, text)
+    text = _LITERAL.sub(r"\1", text)
+    return _INTERPRETED.sub(r"\1", text)
+
+
+class _Subcommands:
+    """What a command's ``register(sub)`` sees: ``sub.add_parser`` with the one-line help of
+    :data:`COMMANDS` (the listing's one source) and a ``--quiet`` the command may define."""
+
+    def __init__(self, sub: argparse._SubParsersAction, help_text: str) -> None:
+        self._sub = sub
+        self._help = help_text
+        self.parser: argparse.ArgumentParser | None = None
+
+    def add_parser(self, name: str, **kwargs) -> argparse.ArgumentParser:
+        kwargs["help"] = self._help
+        self.parser = self._sub.add_parser(name, **kwargs)
+        return self.parser
+
+
+def _chosen(argv: Sequence[str]) -> str | None:
+    """The command named in ``argv`` (its first argument that is not an option)."""
+    names = {name for name, _ in COMMANDS}
+    for arg in argv:
+        if not arg.startswith("-"):
+            return arg if arg in names else None
+    return None
+
+
+def _finish(parser: argparse.ArgumentParser) -> None:
+    """Every command takes ``--quiet`` (nothing on stdout on success); help without markup."""
+    if not any(a.dest == "quiet" for a in parser._actions):
+        parser.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+    parser.description = plain_text(parser.description)
+    parser.epilog = plain_text(parser.epilog)
+    for action in parser._actions:
+        action.help = plain_text(action.help)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser for ``argv`` (default ``sys.argv[1:]``): the command ``argv`` names is
+    imported and registered in full; every other one is listed by name and help only."""
+    argv = sys.argv[1:] if argv is None else argv
     parser = argparse.ArgumentParser(
         prog="swarmsim",
-        description="Factories moved by vehicle swarms under probability control: simulate and check stability.",
+        description=(
+            "Factories moved by vehicle swarms under probability control: simulate and check "
+            "stability. swarmsim COMMAND --help describes a command."
+        ),
     )
+    parser.add_argument("--version", action="version", version=f"swarmsim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMANDS:
-        importlib.import_module(f"swarmsim.cli.{name}").register(sub)
+    chosen = _chosen(argv)
+    for name, help_text in COMMANDS:
+        if name == chosen:
+            proxy = _Subcommands(sub, help_text)
+            importlib.import_module(f"swarmsim.cli.{name}").register(proxy)
+            assert proxy.parser is not None, f"swarmsim.cli.{name}.register added no parser"
+            _finish(proxy.parser)
+        else:
+            sub.add_parser(name, help=help_text, add_help=False)
+    parser.description = plain_text(parser.description)
     return parser
 
 
@@ -42,10 +131,17 @@ def select_headless_backend() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     signals.raise_on_sigterm()  # `kill PID` cleans up as Ctrl-C does
     select_headless_backend()
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        # inside the try: importing the subcommands takes most of a second (Ctrl-C then too)
-        args = build_parser().parse_args(argv)
-        return int(args.func(args) or 0)
+        # inside the try: importing a command's module can take a second (Ctrl-C then too)
+        args = build_parser(argv).parse_args(argv)
+        with contextlib.ExitStack() as stack:
+            if args.quiet:
+                # nothing on stdout, whatever a command would print; errors still go to
+                # stderr, and the commands keep their progress messages off with args.quiet
+                sink = stack.enter_context(open(os.devnull, "w"))
+                stack.enter_context(contextlib.redirect_stdout(sink))
+            return int(args.func(args) or 0)
     except SwarmsimError as exc:
         print(f"swarmsim: error: {exc}", file=sys.stderr)
         return 2

@@ -19,7 +19,6 @@ __all__ = ["register", "run"]
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "paper",
-        help="reproduce the paper's Figs. 9-11 and Table 1 with ensembles, and judge its claims",
         description=(
             "Run the seven cases of Table 1 with R replicates each (aggregate model) and write "
             "fig9.png, fig10.png, fig11.png, table1.csv (metrics as ensemble means with 95% CI), "

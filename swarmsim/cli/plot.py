@@ -19,9 +19,7 @@ COLUMNS = ("replicate", "step", "pp", "buffer", "level")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "plot", help="plot the stock levels of a results directory", description=__doc__
-    )
+    p = sub.add_parser("plot", description=__doc__)
     p.add_argument(
         "dir", type=Path, metavar="DIR", help="a results directory of `swarmsim run` or `swarmsim sweep`"
     )

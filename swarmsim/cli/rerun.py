@@ -11,7 +11,6 @@ __all__ = ["register", "run"]
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "rerun",
-        help="record a results directory as a rerun .rrd file",
         description=(
             "Record one replicate of the run in DIR as a rerun recording: the factory graph, the "
             "floor with the moving vehicles (or units in transit), stock levels, route signals, "

@@ -32,7 +32,6 @@ MODELS = ("aggregate", "vehicle")
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "run",
-        help="simulate a scenario (aggregate model or vehicle level)",
         description="Simulate SCENARIO and write trajectories.parquet, summary.json and more into --out.",
     )
     add_scenario_argument(p)

@@ -24,7 +24,6 @@ STUDY_HELP = {
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "study",
-        help="run a study beyond the paper and write its data, figures and report",
         description="Studies: "
         + "; ".join(f"{name}: {text}" for name, text in STUDY_HELP.items())
         + ". Each writes CSV tables, PNG figures and report.md into --out.",

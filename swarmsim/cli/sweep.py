@@ -15,7 +15,6 @@ __all__ = ["register", "run"]
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "sweep",
-        help="run a scenario over a grid of parameter values (many replicates per point)",
         description=(
             "Run the points of SWEEP.toml (a base scenario, a [grid] of dotted scenario keys "
             "and/or [[points]], replicates, seed) and write DIR/points.csv, DIR/points.parquet, "

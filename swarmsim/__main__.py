@@ -1,0 +1,7 @@
+"""``python -m swarmsim``: the ``swarmsim`` command."""
+
+import sys
+
+from swarmsim.cli.main import main
+
+sys.exit(main())
