@@ -146,8 +146,9 @@ class AggregateResult:
         return levels_dataarray(self)
 
     def plot(self, replicate: int = 0) -> Figure:
-        """The figure ``swarmsim plot`` draws for this run: replicate ``replicate`` on the
-        left, the ensemble mean with its 5-95% band on the right.
+        """The figure ``swarmsim plot`` draws for this run: stock levels (units of material)
+        over control steps, replicate ``replicate`` on the left, the ensemble mean with its
+        5-95% band on the right, each disturbance marked.
 
         Parameters
         ----------
@@ -157,6 +158,7 @@ class AggregateResult:
         Returns
         -------
         matplotlib.figure.Figure
+            A pyplot figure (a notebook shows it; ``plt.close(fig)`` frees it).
         """
         return levels_figure(self, replicate)
 

@@ -93,9 +93,13 @@ def _finish(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
-    """The parser for ``argv`` (default ``sys.argv[1:]``): the command ``argv`` names is
-    imported and registered in full; every other one is listed by name and help only."""
-    argv = sys.argv[1:] if argv is None else argv
+    """The parser of the ``swarmsim`` command.
+
+    With ``argv`` (what :func:`main` passes), only the command ``argv`` names is imported and
+    registered in full; every other one is listed by name and help alone, so that ``swarmsim
+    --help`` imports no command. Without ``argv``, every command is registered (the whole
+    parser, for callers that parse several command lines with it).
+    """
     parser = argparse.ArgumentParser(
         prog="swarmsim",
         description=(
@@ -105,9 +109,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"swarmsim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    chosen = _chosen(argv)
+    chosen = None if argv is None else _chosen(argv)
     for name, help_text in COMMANDS:
-        if name == chosen:
+        if argv is None or name == chosen:
             proxy = _Subcommands(sub, help_text)
             importlib.import_module(f"swarmsim.cli.{name}").register(proxy)
             assert proxy.parser is not None, f"swarmsim.cli.{name}.register added no parser"

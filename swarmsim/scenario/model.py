@@ -159,11 +159,18 @@ class Scenario:
         return scenario
 
     def vehicle_config(self) -> VehicleConfig:
-        """The ``[vehicles]`` table validated by the vehicle level (a
-        :class:`~swarmsim.vehicles.VehicleConfig`; defaults where the table is silent).
+        """The ``[vehicles]`` table validated by the vehicle level.
 
-        Raises :class:`ScenarioError` naming the dotted key (``vehicles.fleet``) when the
-        table has a bad key or value.
+        Returns
+        -------
+        VehicleConfig
+            Mode, fleet, speed (metres per control step), capacities (units of material),
+            transit model, breakdowns; defaults where the table is silent.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the dotted key (``vehicles.fleet``) when the table has a bad key or value.
         """
         # imported here: the vehicle level sits above the scenario layer and imports it
         from swarmsim.vehicles.config import VehicleConfig

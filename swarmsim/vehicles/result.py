@@ -234,8 +234,8 @@ class VehicleResult:
         return levels_dataarray(self)
 
     def plot(self, replicate: int = 0) -> Figure:
-        """The figure ``swarmsim plot`` draws for this run (replicate ``replicate`` and the
-        ensemble).
+        """The figure ``swarmsim plot`` draws for this run: stock levels (units of material)
+        over control steps, replicate ``replicate`` and the ensemble.
 
         Parameters
         ----------
@@ -245,6 +245,7 @@ class VehicleResult:
         Returns
         -------
         matplotlib.figure.Figure
+            A pyplot figure (a notebook shows it; ``plt.close(fig)`` frees it).
         """
         return levels_figure(self, replicate)
 
