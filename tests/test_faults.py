@@ -104,14 +104,28 @@ def next_run_succeeds(out: Path) -> None:
     assert sorted(p.name for p in out.parent.iterdir()) == ["r"]  # nothing left beside it
 
 
-def stop_at_random(tmp_path, reference, name: str, seed: int) -> str:
-    """One case: NEW stopped by signal ``name`` at a random point; returns what --out held
-    afterwards ("earlier" or "new")."""
+def wait_for_staging(proc: subprocess.Popen, parent: Path) -> bool:
+    """True once the run writes its results (its staging directory exists), False if it
+    ended (or got past writing) first."""
+    while not any(p.name.endswith(".partial") for p in parent.iterdir()):
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.001)
+    return True
+
+
+def stop_at_random(tmp_path, reference, name: str, seed: int, phase: str) -> str:
+    """One case: NEW stopped by signal ``name`` at a random point of ``phase`` ("run":
+    from its lock on, scaled by the whole run's duration; "writing": from its staging
+    directory on, scaled by a quarter of it); returns what --out held afterwards."""
     new, t_ref = reference
     out, before = good_result(tmp_path)
-    delay = np.random.default_rng(seed).uniform(0.0, 2.0 * t_ref)
+    scale = 2.0 * t_ref if phase == "run" else 0.25 * t_ref
+    delay = np.random.default_rng(seed).uniform(0.0, scale)
     proc = start(out)
     assert wait_for_lock(proc, out), "the run ended without taking the lock of --out"
+    if phase == "writing":
+        wait_for_staging(proc, tmp_path)
     time.sleep(delay)
     writing = any(p.name.endswith(".partial") for p in tmp_path.iterdir())  # staging exists
     if proc.poll() is None:
@@ -131,21 +145,24 @@ def stop_at_random(tmp_path, reference, name: str, seed: int) -> str:
         assert err.count("\n") == 1 and "Traceback" not in err
         assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # staging removed
     next_run_succeeds(out)
-    phase = "while writing" if writing else "while simulating"
-    print(f"fault: {name} {delay:.3f} s after the lock ({phase}): exit {code}, held {held}")
+    when = "while writing" if writing else "while simulating"
+    print(f"fault: {name} {delay:.3f} s into {phase} ({when}): exit {code}, held {held}")
     return held
 
 
-@pytest.mark.parametrize("name", ["SIGINT", "SIGTERM", "SIGKILL"])
-def test_a_stopped_run_leaves_the_earlier_result_or_the_new_one(tmp_path, reference, name):
-    stop_at_random(tmp_path, reference, name, seed=list(STOPS).count(name) + len(name))
+@pytest.mark.parametrize(
+    "name, phase", [("SIGINT", "run"), ("SIGTERM", "writing"), ("SIGKILL", "writing")]
+)
+def test_a_stopped_run_leaves_the_earlier_result_or_the_new_one(tmp_path, reference, name, phase):
+    stop_at_random(tmp_path, reference, name, seed=len(name + phase), phase=phase)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("phase", ["run", "writing"])
 @pytest.mark.parametrize("name", ["SIGINT", "SIGTERM", "SIGKILL"])
-def test_many_stops_at_random_points(tmp_path, reference, name, seed):
-    stop_at_random(tmp_path, reference, name, seed=100 + seed)
+def test_many_stops_at_random_points(tmp_path, reference, name, phase, seed):
+    stop_at_random(tmp_path, reference, name, seed=100 + seed, phase=phase)
 
 
 #: NEW with the one-step exchange unavailable, killed between the fallback's two renames.
