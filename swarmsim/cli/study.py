@@ -17,6 +17,10 @@ __all__ = ["register", "run"]
 #: The studies the command knows, with one line each for the help text. The modules live in
 #: swarmsim.analysis.studies and load only when their study runs.
 STUDY_HELP = {
+    "delay-hypothesis": "the nominal delay against fixed and drawn true delays (the paper's "
+    "hypothesis d_n = max d, mapped)",
+    "time-varying-delays": "Procedure 2 against per-trip delays of growing variability at a "
+    "fixed mean, and the nominal-delay quantile that restores it",
     "topologies": "general factories: the cyclic formula where buffers are shared, scaling with N",
 }
 
