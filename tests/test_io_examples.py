@@ -60,7 +60,11 @@ def outputs(argv: list[str]) -> tuple[list[str], list[str]]:
         dirs.append(str(args.out or Path("results") / load(scenario).name))
         if args.rerun:
             files.append(str(args.rerun))
-    elif args.command in ("compare", "paper", "sweep"):
+    elif args.command == "compare":
+        from swarmsim.cli.common import default_out, load
+
+        dirs.append(str(default_out(args.out, "compare", load(args.scenario).name)))
+    elif args.command in ("paper", "sweep"):
         dirs.append(str(args.out))
     elif args.command == "plot":
         files.append(str(args.out or args.dir / "levels.png"))
@@ -108,7 +112,8 @@ def test_no_two_examples_write_the_same_results():
         (["plot results/a", "plot results/b"], False),  # each into its own directory
         (["plot results/a --out f.png", "plot results/b --out f.png"], True),
         (["run paper/case-1", "run paper/case-2-3"], False),  # results/case-1, results/case-2-3
-        (["paper", "compare paper/case-2-3"], False),  # paper-results, compare-results
+        (["paper", "compare paper/case-2-3"], False),  # results/paper, results/compare-case-2-3
+        (["run paper/case-2-3", "compare paper/case-2-3"], False),  # results/case-2-3, ...
     ],
 )
 def test_the_check_finds_a_clash_and_only_a_clash(lines, clash):

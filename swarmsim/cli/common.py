@@ -124,3 +124,16 @@ def staged_directory(target: str | os.PathLike) -> Iterator[Path]:
     """
     with results_dir.staged(target, _note) as stage:
         yield stage
+
+
+#: Every command writes its results below this folder unless --out says otherwise.
+RESULTS = Path("results")
+
+
+def default_out(out: str | os.PathLike | None, command: str, name: str) -> Path:
+    """``out``, or the one default for output folders: ``results/<name>`` for ``run``, and
+    ``results/<command>-<name>`` for the other commands that write a folder per scenario (so
+    that a comparison never replaces the run's results of the same scenario)."""
+    if out is not None:
+        return Path(out)
+    return RESULTS / (name if command == "run" else f"{command}-{name}")

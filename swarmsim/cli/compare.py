@@ -21,6 +21,7 @@ from swarmsim import io as sio
 from swarmsim.cli.common import (
     add_scenario_argument,
     check_output_directory,
+    default_out,
     load,
     staged_directory,
 )
@@ -83,9 +84,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--out",
-        default="compare-results",
+        default=None,
         metavar="DIR",
-        help="output directory (default compare-results)",
+        help="output directory (default results/compare-<scenario name>)",
     )
     p.set_defaults(func=run)
 
@@ -108,7 +109,6 @@ def run(args: argparse.Namespace) -> int:
     from swarmsim.analysis.sweep import answer, physical_sweep, sweep_figure
     from swarmsim.vehicles import VehicleConfig
 
-    check_output_directory(args.out)  # before the long computation, not after it
     tol = PREDICT_TOL if args.tolerance is None else args.tolerance
     if not tol > 0:
         raise SwarmsimError(f"--tolerance = {args.tolerance}: must be > 0 units of material")
@@ -119,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
         )
     ks_steps = _steps(args.ks_steps)
     scenario = load(args.scenario)
+    args.out = default_out(args.out, "compare", scenario.name)
+    check_output_directory(args.out)  # before the long computation, not after it
     if max(ks_steps) > scenario.steps:
         raise SwarmsimError(
             f"--ks-steps = {args.ks_steps!r}: step {max(ks_steps)} is beyond the run "
@@ -137,7 +139,9 @@ def run(args: argparse.Namespace) -> int:
             scenario,
             args.sweep_replicates,
             args.seed,
-            progress=lambda s: print(f"swarmsim compare: sweep {s}", file=sys.stderr),
+            progress=None
+            if args.quiet
+            else lambda s: print(f"swarmsim compare: sweep {s}", file=sys.stderr),
             tol=tol,
             baseline=cmp,  # the headline comparison is the baseline row: one verdict
         )

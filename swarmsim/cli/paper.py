@@ -1,7 +1,7 @@
 """``swarmsim paper``: the paper's Section V reproduced with ensembles (analysis.paper).
 
 Writes fig9.png, fig10.png (a-c), fig11.png (a-c), table1.csv, claims.csv and report.md into
-``--out`` (default ``paper-results``), all atomically; the directory is replaced only when every
+``--out`` (default ``results/paper``), all atomically; the directory is replaced only when every
 file has been written.
 """
 
@@ -38,11 +38,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--out",
-        default="paper-results",
+        default="results/paper",
         metavar="DIR",
-        help="output directory (default paper-results)",
+        help="output directory (default results/paper)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress messages")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     p.set_defaults(func=run)
 
 

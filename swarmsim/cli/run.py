@@ -13,6 +13,7 @@ from swarmsim.balance import MAX_RESOLVED, balance_problem, material_bound
 from swarmsim.cli.common import (
     add_scenario_argument,
     check_output_directory,
+    default_out,
     design_notes,
     load,
     progress_bar,
@@ -231,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     scenario = load(args.scenario)
     _check_against_scenario(args, scenario)
-    out = args.out or Path("results") / scenario.name
+    out = default_out(args.out, "run", scenario.name)
     check_output_directory(out)  # before the simulation, not after it
     if args.rerun is not None:
         check_rrd_beside_results(args.rerun, out)
