@@ -382,3 +382,18 @@ def test_headline_states_the_exit_status_really_returned(capsys, target, strict)
     assert rep["headline"].endswith(f"exit status {status}")
     if strict and "nominal-below" in target:
         assert status == 1 and "strict mode: extra robustness check violated" in headline
+
+
+def test_design_and_run_say_on_the_boundary_not_margin_plus_zero(capsys, tmp_path):
+    assert main(["design", "paper/case-1"]) == 0
+    out = capsys.readouterr().out
+    assert "verdict: stable, on the boundary of (47)" in out
+    assert main(["run", "paper/case-1", "-R", "1", "--steps", "3", "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "on the boundary of (47)" in out and "margin +0.0000" not in out
+    _, d = dsg("paper/case-1")
+    assert d.on_boundary and d.to_dict()["on_boundary"] is True
+    sc = load_scenario("paper/case-1")
+    above = design(sc.factory, dataclasses.replace(sc.control, delta=1.2), sc.transport.delays)
+    assert not above.on_boundary and above.verdict == "stable"
+    assert not dsg(f"{COUNTER}/procedure1-half-delta.toml")[1].on_boundary  # violated, not 0

@@ -439,6 +439,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--designs", type=int, default=1000, help="random designs (default 1000)")
     p.add_argument("--seed", type=int, default=20261215, help="root seed (default 20261215)")
     p.add_argument("--alpha", type=float, default=ALPHA, help="family-wise alpha of a report")
+    p.add_argument(
+        "--random-states",
+        type=int,
+        default=1000,
+        help="random states per drift check (default 1000; swarmsim check uses 10000)",
+    )
+    p.add_argument(
+        "--adversarial-starts",
+        type=int,
+        default=2,
+        help="starts of the adversarial drift search (default 2; swarmsim check uses 8)",
+    )
     p.add_argument("--no-power", action="store_true", help="skip the planted defects")
     p.add_argument(
         "--sampled-only",
@@ -450,6 +462,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.designs < 1:
         p.error(f"--designs = {args.designs}: must be >= 1")
+    if args.random_states < 1 or args.adversarial_starts < 1:
+        p.error("--random-states and --adversarial-starts must be >= 1")
     if not 0 < args.alpha < 1:
         p.error(f"--alpha = {args.alpha}: must lie in (0, 1)")
     from tqdm import tqdm
@@ -459,6 +473,8 @@ def main(argv: list[str] | None = None) -> int:
             args.designs,
             seed=args.seed,
             alpha=args.alpha,
+            random_states=args.random_states,
+            adversarial_starts=args.adversarial_starts,
             power=not args.no_power,
             sampled_only=args.sampled_only,
             progress=lambda k: bar.update(1),

@@ -21,7 +21,6 @@ from swarmsim.control.actuator import actuate
 from swarmsim.theory.compensator import PSD_TOL
 from swarmsim.theory.design import Design
 from swarmsim.theory.local import EIG_TOL, local_certificate
-from swarmsim.theory.network import MARGIN_TOL
 
 __all__ = [
     "OSP_GRID",
@@ -232,9 +231,8 @@ def osp_check(
 
 
 def network_tolerance(design: Design) -> float:
-    """Rounding tolerance of the margin of (47), units of material: the eigen-solver's
-    tolerance scaled by the size of the matrix's entries."""
-    return MARGIN_TOL * (1.0 + float(design.delta.max()) + 4.0 * float(design.gamma_m.max()))
+    """Rounding tolerance of the margin of (47) (:attr:`Design.margin_tolerance`)."""
+    return design.margin_tolerance
 
 
 def network_check(design: Design) -> CheckResult:

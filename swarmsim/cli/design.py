@@ -27,10 +27,12 @@ def format_design(
 ) -> str:
     """The design block as text for a person, with ``notes`` (see :func:`design_notes`)."""
     lines = [
-        f"scenario {name}: law {block['law']}, normalizer {block['normalizer']}, verdict: {block['verdict']}",
+        f"scenario {name}: law {block['law']}, normalizer {block['normalizer']}, verdict: {block['verdict']}"
+        + (", on the boundary of (47)" if block.get("on_boundary") else ""),
         f"  smallest admissible uniform delta (47): {block['delta_min']:.4f}"
         f"   (cyclic formula 2*gamma_m: {block['cyclic_formula']:.4f})",
-        f"  margin lambda_min(diag(delta) - B^T Gamma B): {block['margin']:+.6f}",
+        f"  margin lambda_min(diag(delta) - B^T Gamma B): {block['margin']:+.6f}"
+        + ("  (0 to rounding: on the boundary of (47))" if block.get("on_boundary") else ""),
     ]
     lines += [f"  note: {n}" for n in notes]
     lines.append("  PP   gamma_m   d_n   local certificate")

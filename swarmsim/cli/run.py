@@ -304,12 +304,20 @@ def _check_balance(result, scenario) -> None:
         raise SwarmsimError(f"{scenario.source}: {problem}; no results were written")
 
 
+def _margin_text(d: dict) -> str:
+    """The margin of (47) and the verdict; 'on the boundary of (47)' when the margin is 0 to
+    rounding (delta = "min"), not 'margin +0.0000 (stable)'."""
+    if d.get("on_boundary"):
+        return "margin 0 to rounding: on the boundary of (47) (stable, nothing to spare)"
+    return f"margin {d['margin']:+.4f} ({d['verdict']})"
+
+
 def _report(summary: dict, out: Path, notes: list[str], files: list[str]) -> str:
     d = summary["design"]
     gm = d["gamma_m"]
     lines = [
         f"{summary['scenario']}: {summary['model']} model, {summary['replicates']} replicate(s) x {summary['steps']} steps, seed {summary['seed']}, {summary['wall_s']:.2f} s",
-        f"  design {d['law']}: gamma_m {min(gm):.4f}..{max(gm):.4f}, delta {min(d['delta']):.4f}, delta_min {d['delta_min']:.4f}, margin {d['margin']:+.4f} ({d['verdict']})",
+        f"  design {d['law']}: gamma_m {min(gm):.4f}..{max(gm):.4f}, delta {min(d['delta']):.4f}, delta_min {d['delta_min']:.4f}, {_margin_text(d)}",
         *(f"  note: {n}" for n in notes),
         f"  results in {out}/ ({', '.join(files)})",
     ]

@@ -13,7 +13,7 @@ from swarmsim.errors import DesignError
 from swarmsim.factory.factory import Factory
 from swarmsim.theory.compensator import DelayCompensator
 from swarmsim.theory.local import gamma_m_no_delay, local_certificate
-from swarmsim.theory.network import NetworkCondition, network_condition
+from swarmsim.theory.network import MARGIN_TOL, NetworkCondition, network_condition
 
 __all__ = ["Design", "design", "inbound_delays"]
 
@@ -93,6 +93,19 @@ class Design:
             return "passive only"
         return "stable" if self.network.holds else "violated"
 
+    @property
+    def margin_tolerance(self) -> float:
+        """Rounding tolerance of the margin of (47), units of material: the eigen-solver's
+        tolerance scaled by the size of the matrix's entries."""
+        scale = 1.0 + float(self.delta.max(initial=0.0)) + 4.0 * float(self.gamma_m.max())
+        return MARGIN_TOL * scale
+
+    @property
+    def on_boundary(self) -> bool:
+        """True when (47) holds with margin 0 to rounding (``delta = "min"``, or a ``delta`` set
+        to ``delta_min``): stable by Prop. 5, with nothing to spare."""
+        return self.osp and self.network.holds and abs(self.margin) <= self.margin_tolerance
+
     def delay_mismatches(self) -> list[str]:
         """PPs whose inbound routes have plant delays (``route_delays``) other than the one
         the design assumes for them: its nominal delay ``d_n`` (0 without a compensator, so
@@ -136,6 +149,8 @@ class Design:
             "cyclic_formula": self.network.cyclic_formula,
             "margin": self.margin,
             "verdict": self.verdict,
+            # (47) holds with margin 0 to rounding: say so, not "stable (margin +0.0000)".
+            "on_boundary": self.on_boundary,
             "delay_mismatch": self.delay_mismatches(),
             "routes": f.route_labels(),
             # The delays passed to design() (the plant's), not the graph's nominal ones.
