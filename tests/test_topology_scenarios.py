@@ -45,3 +45,12 @@ def test_designed_on_the_boundary_of_47(name: str) -> None:
         assert sc.factory.route_delays.max() > 0
     else:
         assert sc.factory.route_delays.max() == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", TOPOLOGIES)
+def test_swarmsim_check_certifies_every_topology(name: str, capsys) -> None:
+    # The whole check, Monte Carlo included, at its default false-alarm rate.
+    from swarmsim.cli.main import main
+
+    assert main(["check", name]) == 0, capsys.readouterr().out
