@@ -18,6 +18,8 @@ __all__ = ["BALANCE_RTOL", "MAX_RESOLVED", "balance_problem", "material_bound"]
 #: Largest mass-balance error accepted, relative to the largest total of |levels| of the run
 #: (at least one unit).
 BALANCE_RTOL = 1e-9
+#: Levels looked at a time when the material in play is measured (8 MB of float64).
+BLOCK_VALUES = 2**20
 #: Largest total material, units, at which float64 still resolves a single unit (2^53).
 MAX_RESOLVED = float(2**53)
 
@@ -28,15 +30,18 @@ def balance_problem(levels: np.ndarray, in_transit: np.ndarray, error: np.ndarra
     ``levels``: ``(R, T+1, 2N)`` stock levels; ``in_transit``: ``(R, T+1)`` material on the
     way; ``error``: ``(R, T+1)`` mass-balance error (all in units of material).
     """
-    if not (np.isfinite(levels).all() and np.isfinite(in_transit).all()):
-        r, t = np.argwhere(~np.isfinite(levels).all(axis=2) | ~np.isfinite(in_transit))[0]
-        return (
-            f"the state overflowed to inf/NaN (replicate {r}, step {t}); the scenario's "
-            "levels, flows or disturbances are too large for float64"
-        )
     scale = 0.0
-    for block in levels:  # one replicate at a time: no second array of the levels' size
-        scale = max(scale, float(np.abs(block).sum(axis=1).max(initial=0.0)))
+    span = max(1, BLOCK_VALUES // max(1, levels.shape[2]))
+    for r, block in enumerate(levels):  # blocks of steps: no second array of the levels' size
+        for s0 in range(0, block.shape[0], span):
+            part = np.abs(block[s0 : s0 + span]).sum(axis=1) + np.abs(in_transit[r, s0 : s0 + span])
+            if not np.isfinite(part).all():  # a NaN or inf anywhere in these steps
+                t = s0 + int(np.flatnonzero(~np.isfinite(part))[0])
+                return (
+                    f"the state overflowed to inf/NaN (replicate {r}, step {t}); the scenario's "
+                    "levels, flows or disturbances are too large for float64"
+                )
+            scale = max(scale, float(part.max(initial=0.0)))
     if scale > MAX_RESOLVED:
         return (
             f"the material in play reaches {scale:.3g} units, beyond 2^53 = {MAX_RESOLVED:.3g} "

@@ -241,14 +241,21 @@ def run_cli(workdir: Path, argv: list[str], allowed: tuple[int, ...], capsys) ->
         os.chdir(cwd)
     elapsed = time.perf_counter() - t0
     captured = capsys.readouterr()
+    named = _named_outputs(argv)  # --rerun FILE is an output the user asked for
     assert code in allowed, (argv, code, captured.err[-2000:])
     assert "Traceback" not in captured.err, captured.err[-2000:]
     if code == 2:
         errors = [ln for ln in captured.err.splitlines() if ln.startswith("swarmsim: error:")]
         assert len(errors) == 1 or "usage:" in captured.err, captured.err[-2000:]
-    assert _tree(workdir, out) == before, "a file outside --out changed"
+    after = {k: v for k, v in _tree(workdir, out).items() if k not in named}
+    assert after == before, "a file outside --out changed"
     assert elapsed < CASE_SECONDS, (argv, elapsed)
     return code
+
+
+def _named_outputs(argv: list[str]) -> set[str]:
+    """The files other than --out that the command line names as outputs (relative)."""
+    return {argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--rerun"}
 
 
 def _write(workdir: Path, table: dict) -> Path:

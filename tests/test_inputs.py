@@ -126,14 +126,21 @@ def test_a_run_whose_state_overflowed_or_lost_mass_is_not_written(tmp_path, caps
             result = real(args, scenario, update)
             if how == "nan":
                 result.levels[0, 5, 3] = np.inf
-            else:
+            elif how == "huge":
                 result.in_transit[0, 7] += 1e286
+            else:  # one unit lost: far above rounding at ~200 units in play
+                result.in_transit[0, 7] += 1.0
             return result
 
         return simulate
 
     out = tmp_path / "o"
-    for how, words in (("nan", ("inf/NaN", "step 5")), ("balance", ("mass balance", "1e+286"))):
+    cases = (
+        ("nan", ("inf/NaN", "step 5")),
+        ("huge", ("1e+286 units",)),
+        ("unit", ("mass balance is off by 1 units",)),
+    )
+    for how, words in cases:
         monkeypatch.setattr(run_mod, "simulate", corrupt(how))
         code = main(["run", "paper/case-1", "--steps", "200", "--out", str(out), "-q"])
         one_line_error(capsys, code, *words, "no results were written")
@@ -253,3 +260,75 @@ def test_plot_on_a_broken_summary_is_one_line(tmp_path, capsys, content, words):
     code = main(["plot", str(res), "--out", str(tmp_path / "f.png")])
     one_line_error(capsys, code, str(res / "summary.json"), *words)
     assert not (tmp_path / "f.png").exists()
+
+
+# ---------------------------------------------------------------------- memory
+_MEASURE = """
+import json, resource, sys
+import swarmsim.cli.run as run_mod
+from swarmsim.cli.main import main
+
+seen = {}
+real = run_mod.run_memory
+
+
+def spy(*args, **kwargs):
+    parts = real(*args, **kwargs)
+    seen.update(parts)
+    return parts
+
+
+run_mod.run_memory = spy
+code = main(sys.argv[1:])
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(json.dumps({"code": code, "peak": peak, **seen}))
+"""
+
+
+def measure_run(tmp_path: Path, *argv: str) -> dict:
+    """Run ``swarmsim run ARGV`` in a fresh process; its peak resident size (ru_maxrss) and
+    the parts of the memory guard's estimate."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-c", _MEASURE, "run", *argv, "-q", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    data = json.loads(proc.stdout.splitlines()[-1])
+    assert data["code"] == 0
+    return data
+
+
+def _check_memory_figures(data: dict, slack_base: bool) -> None:
+    levels, peak, estimate = data["levels"], data["peak"], data["total"]
+    # the guard's estimate is within 1.5x of the peak measured
+    assert peak / 1.5 <= estimate <= 1.5 * peak, (estimate / 2**20, peak / 2**20)
+    # the run's peak stays within 3x its levels (for a run too small for the fixed costs not
+    # to dominate: above them, i.e. the process before it, the kernel and one written batch)
+    fixed = ("process", "compiled kernel", "writing")
+    above = sum(data[k] for k in fixed) if slack_base else 0
+    assert peak - above <= 3 * levels, (peak / 2**20, above / 2**20, levels / 2**20)
+
+
+def test_memory_of_a_long_single_replicate_is_estimated_and_bounded(tmp_path):
+    """-R 1 with many steps: the tidy tables are written in batches of steps (a single
+    replicate was one frame, 7.8 GB for 0.96 GB of levels at 10^7 steps)."""
+    data = measure_run(tmp_path, "paper/case-2-3", "-R", "1", "--steps", "600000")
+    _check_memory_figures(data, slack_base=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "argv",
+    [["-R", "1", "--steps", "10000000"], ["-R", "1000000", "--steps", "20", "--detail"]],
+    ids=["R1-T1e7", "R1e6-T20"],
+)
+def test_memory_of_the_issues_runs_is_within_3x_of_the_levels(tmp_path, argv):
+    """The two runs of issue 9 (7.8 GB for 0.96 GB of levels, 4.5 GB for 2 GB)."""
+    data = measure_run(tmp_path, "paper/case-2-3", *argv)
+    _check_memory_figures(data, slack_base=False)

@@ -19,10 +19,10 @@ if TYPE_CHECKING:
 
 __all__ = ["BATCH_ROWS", "AggregateResult", "levels_frame"]
 
-#: Rows of the tidy trajectories frame built at a time when it is written in batches
-#: (about 90 MB of frame): the frame has five columns per level, so built whole it would
-#: take about three times the memory of the levels themselves.
-BATCH_ROWS = 4_000_000
+#: Rows of a tidy frame (trajectories, routes) built at a time when it is written in batches:
+#: writing one such batch took about 70 MB above the frame's 10 MB (pandas and pyarrow
+#: copies), while a frame built whole takes about three times the memory of the levels.
+BATCH_ROWS = 500_000
 
 
 @dataclass(eq=False)
@@ -92,12 +92,20 @@ class AggregateResult:
         return levels_frame(self.levels, first=self.first_replicate)
 
     def trajectory_batches(self, rows: int = BATCH_ROWS) -> Iterator[pd.DataFrame]:
-        """:meth:`trajectories` in consecutive blocks of whole replicates (about ``rows`` rows
-        each, at least one replicate), in the same row order."""
+        """:meth:`trajectories` in consecutive blocks of about ``rows`` rows, in the same row
+        order: whole replicates where one fits, else blocks of steps of one replicate (a
+        single replicate of 10^7 steps would otherwise be one frame of 1.2e8 rows)."""
         r, t1, nb = self.levels.shape
-        per = max(1, rows // (t1 * nb))
-        for a in range(0, r, per):
-            yield levels_frame(self.levels[a : a + per], first=self.first_replicate + a)
+        per = rows // (t1 * nb)
+        if per >= 1:
+            for a in range(0, r, per):
+                yield levels_frame(self.levels[a : a + per], first=self.first_replicate + a)
+            return
+        span = max(1, rows // nb)
+        for a in range(r):
+            for s0 in range(0, t1, span):
+                block = self.levels[a : a + 1, s0 : s0 + span]
+                yield levels_frame(block, first=self.first_replicate + a, first_step=s0)
 
     def routes_frame(self) -> pd.DataFrame:
         """Tidy frame of the detailed replicates: ``replicate, step, route, u_c, u_a``."""
@@ -112,13 +120,37 @@ class AggregateResult:
             }
         )
 
+    def route_batches(self, rows: int = BATCH_ROWS) -> Iterator[pd.DataFrame]:
+        """:meth:`routes_frame` in consecutive blocks of about ``rows`` rows (blocks of steps
+        of one detailed replicate), in the same row order; the empty frame when no replicate
+        is detailed."""
+        k, t, m = self.u_c.shape
+        if k == 0 or t == 0:
+            yield self.routes_frame()
+            return
+        span = max(1, rows // m)
+        for j in range(k):
+            for s0 in range(0, t, span):
+                s1 = min(t, s0 + span)
+                n = (s1 - s0) * m
+                yield pd.DataFrame(
+                    {
+                        "replicate": np.full(n, self.detail[j], dtype=np.int32),
+                        "step": np.repeat(np.arange(s0, s1, dtype=np.int32), m),
+                        "route": np.tile(np.arange(1, m + 1, dtype=np.int32), s1 - s0),
+                        "u_c": self.u_c[j, s0:s1].ravel(),
+                        "u_a": self.u_a[j, s0:s1].ravel(),
+                    }
+                )
+
     def tables(self) -> dict[str, pd.DataFrame]:
         return {"trajectories": self.trajectories(), "routes": self.routes_frame()}
 
     def batched_tables(self) -> dict[str, pd.DataFrame | Iterator[pd.DataFrame]]:
         """:meth:`tables` for writing (:func:`swarmsim.io.write_parquet`): the trajectories as
-        :meth:`trajectory_batches`, so that writing needs memory for one batch, not all."""
-        return {"trajectories": self.trajectory_batches(), "routes": self.routes_frame()}
+        :meth:`trajectory_batches` and the routes as :meth:`route_batches`, so that writing
+        needs memory for one batch, not all."""
+        return {"trajectories": self.trajectory_batches(), "routes": self.route_batches()}
 
     def to_pandas(self) -> pd.DataFrame:
         """The tidy trajectories table, as ``trajectories.parquet`` of ``swarmsim run`` holds it.
@@ -188,9 +220,9 @@ class AggregateResult:
         }
 
 
-def levels_frame(levels: np.ndarray, first: int = 0) -> pd.DataFrame:
+def levels_frame(levels: np.ndarray, first: int = 0, first_step: int = 0) -> pd.DataFrame:
     """``(R, T+1, 2N)`` levels as the tidy ``trajectories`` frame, replicates numbered from
-    ``first``.
+    ``first`` and steps from ``first_step`` (a block of steps of a longer run).
 
     Rows are ordered by replicate, step, PP, buffer (input first).
     """
@@ -199,7 +231,9 @@ def levels_frame(levels: np.ndarray, first: int = 0) -> pd.DataFrame:
     return pd.DataFrame(
         {
             "replicate": np.repeat(np.arange(first, first + r, dtype=np.int32), t1 * nb),
-            "step": np.tile(np.repeat(np.arange(t1, dtype=np.int32), nb), r),
+            "step": np.tile(
+                np.repeat(np.arange(first_step, first_step + t1, dtype=np.int32), nb), r
+            ),
             "pp": np.tile(np.repeat(np.arange(1, n + 1, dtype=np.int32), 2), r * t1),
             "buffer": pd.Categorical.from_codes(
                 np.tile(np.arange(nb) % 2, r * t1), ["input", "output"]

@@ -22,6 +22,7 @@ from swarmsim.cli.common import (
 from swarmsim.cli.run_rerun import check_rrd_beside_results, record_replicate
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
+from swarmsim.memory import MEMORY_SHARE, machine_memory, run_memory
 from swarmsim.recording.inputs import check_rrd_target, check_samples_per_step
 from swarmsim.views import late_disturbances
 
@@ -186,24 +187,28 @@ def _check_against_scenario(args: argparse.Namespace, scenario) -> None:
             )
 
 
-#: A run whose stock levels alone would take more than this share of the machine's memory
-#: is refused up front (it would end in a MemoryError or the OOM killer, after the seeding).
-MEMORY_SHARE = 0.8
-
-
-def _check_memory(replicates: int, steps: int, buffers: int) -> None:
-    """SwarmsimError when the ``(R, T+1, 2N)`` float64 levels cannot fit in memory."""
-    need = replicates * (steps + 1) * buffers * 8
-    try:
-        have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, ValueError, OSError):  # not POSIX: no check
+def _check_memory(args: argparse.Namespace, scenario, steps: int) -> None:
+    """SwarmsimError before the work when the run's peak memory (swarmsim.memory: levels and
+    everything else that grows with the run) would not fit in MEMORY_SHARE of the machine.
+    The vehicle level counts its levels, transit and mass-balance arrays only (its vehicles
+    and events are bounded by MAX_FLEET, see swarmsim.vehicles.config)."""
+    have = machine_memory()
+    if have is None:  # not POSIX: no check
         return
-    if need > MEMORY_SHARE * have:
+    detailed = len(set(args.detail) | ({args.replicate} if args.rerun else set()))
+    parts = run_memory(scenario, args.replicates, steps, detailed)
+    if args.model == "vehicle":
+        keep = ("process", "levels", "in transit", "mass balance", "writing")
+        parts = {k: v for k, v in parts.items() if k in keep}
+        parts["total"] = sum(parts.values())
+    if parts["total"] > MEMORY_SHARE * have:
+        big = sorted((v, k) for k, v in parts.items() if k != "total")[::-1][:3]
+        shown = ", ".join(f"{k} {v / 2**30:.1f}" for v, k in big)
         raise SwarmsimError(
-            f"--replicates = {replicates} x --steps = {steps} x {buffers} buffers: the stock "
-            f"levels alone take {need / 2**30:.1f} GiB, more than {MEMORY_SHARE:.0%} of this "
-            f"machine's {have / 2**30:.1f} GiB; run fewer replicates (or several runs with "
-            "other seeds)"
+            f"--replicates {args.replicates} x --steps {steps} of {scenario.source}: the run "
+            f"would need about {parts['total'] / 2**30:.1f} GiB ({shown} GiB), more than "
+            f"{MEMORY_SHARE:.0%} of this machine's {have / 2**30:.1f} GiB; run fewer replicates "
+            "or steps (or several runs with other seeds)"
         )
 
 
@@ -245,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
 
         return run_reduced(args, scenario, out)
     steps = scenario.steps if args.steps is None else args.steps
-    _check_memory(args.replicates, steps, scenario.factory.n_buffers)
+    _check_memory(args, scenario, steps)
     bound = material_bound(scenario, steps)
     if bound > MAX_RESOLVED:  # knowable now: refused before the work, not after it
         raise SwarmsimError(
