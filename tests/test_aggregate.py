@@ -406,8 +406,11 @@ def test_trajectories_written_in_batches_read_back_as_one_frame(tmp_path):
     pd.testing.assert_frame_equal(pd.concat(batches, ignore_index=True), whole)
     write_parquet(iter(batches), tmp_path / "batched.parquet")
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "batched.parquet"), whole)
-    # a batch can be smaller than one replicate's rows: it is then one replicate
-    assert len(list(res.trajectory_batches(rows=1))) == 7
+    # a batch smaller than one replicate's rows is a block of steps of one replicate (a long
+    # single replicate is not one frame)
+    small = list(res.trajectory_batches(rows=per_replicate // 3))
+    assert len(small) > 7 and all(b["replicate"].nunique() == 1 for b in small)
+    pd.testing.assert_frame_equal(pd.concat(small, ignore_index=True), whole)
 
 
 def test_batched_parquet_write_that_fails_leaves_nothing(tmp_path):

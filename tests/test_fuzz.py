@@ -111,7 +111,9 @@ BASES: list[dict[str, Any]] = [
 ]
 
 # ---------------------------------------------------------------------- hostile values
-HUGE_INTS = [2**63 - 1, -(2**63), 10**9, 10**15, 10**6, -1, 0]
+#: Huge values are ones a check must refuse (10^9 steps or replicates fail the memory guard);
+#: legal but long values (10^6 vehicle-level steps ran 195 s) are no input error, so none.
+HUGE_INTS = [2**63 - 1, -(2**63), 10**9, 10**15, -1, 0]
 ODD_FLOATS = [math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324, -0.0, 1e-9, 0.5, 2.5]
 
 scalars = st.one_of(

@@ -304,22 +304,21 @@ def measure_run(tmp_path: Path, *argv: str) -> dict:
     return data
 
 
-def _check_memory_figures(data: dict, slack_base: bool) -> None:
+def _check_memory_figures(data: dict, three_x: bool = True) -> None:
     levels, peak, estimate = data["levels"], data["peak"], data["total"]
     # the guard's estimate is within 1.5x of the peak measured
     assert peak / 1.5 <= estimate <= 1.5 * peak, (estimate / 2**20, peak / 2**20)
-    # the run's peak stays within 3x its levels (for a run too small for the fixed costs not
-    # to dominate: above them, i.e. the process before it, the kernel and one written batch)
-    fixed = ("process", "compiled kernel", "writing")
-    above = sum(data[k] for k in fixed) if slack_base else 0
-    assert peak - above <= 3 * levels, (peak / 2**20, above / 2**20, levels / 2**20)
+    if three_x:  # the run's peak stays within 3x its levels
+        assert peak <= 3 * levels, (peak / 2**20, levels / 2**20)
 
 
 def test_memory_of_a_long_single_replicate_is_estimated_and_bounded(tmp_path):
     """-R 1 with many steps: the tidy tables are written in batches of steps (a single
     replicate was one frame, 7.8 GB for 0.96 GB of levels at 10^7 steps)."""
     data = measure_run(tmp_path, "paper/case-2-3", "-R", "1", "--steps", "600000")
-    _check_memory_figures(data, slack_base=True)
+    # the 3x bound is held by the slow tests below: at 55 MB of levels the fixed costs (about
+    # 330 MB, varying by 150 MB between a loaded and an idle machine) would decide it
+    _check_memory_figures(data, three_x=False)
 
 
 @pytest.mark.slow
@@ -331,4 +330,4 @@ def test_memory_of_a_long_single_replicate_is_estimated_and_bounded(tmp_path):
 def test_memory_of_the_issues_runs_is_within_3x_of_the_levels(tmp_path, argv):
     """The two runs of issue 9 (7.8 GB for 0.96 GB of levels, 4.5 GB for 2 GB)."""
     data = measure_run(tmp_path, "paper/case-2-3", *argv)
-    _check_memory_figures(data, slack_base=False)
+    _check_memory_figures(data)

@@ -205,7 +205,7 @@ def _check_memory(args: argparse.Namespace, scenario, steps: int) -> None:
         big = sorted((v, k) for k, v in parts.items() if k != "total")[::-1][:3]
         shown = ", ".join(f"{k} {v / 2**30:.1f}" for v, k in big)
         raise SwarmsimError(
-            f"--replicates {args.replicates} x --steps {steps} of {scenario.source}: the run "
+            f"--replicates = {args.replicates} x --steps = {steps} of {scenario.source}: the run "
             f"would need about {parts['total'] / 2**30:.1f} GiB ({shown} GiB), more than "
             f"{MEMORY_SHARE:.0%} of this machine's {have / 2**30:.1f} GiB; run fewer replicates "
             "or steps (or several runs with other seeds)"

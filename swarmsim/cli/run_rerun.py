@@ -53,6 +53,9 @@ def record_replicate(
         from swarmsim.aggregate.model import levels_frame  # loaded: it has just run
 
         chosen["trajectories"] = levels_frame(result.levels[r : r + 1], first=r)
+    if not isinstance(tables.get("routes"), pd.DataFrame) and hasattr(result, "routes_frame"):
+        routes = result.routes_frame()  # written in batches too
+        chosen["routes"] = routes[routes["replicate"] == r]
     tracks = None
     if hasattr(result, "position_samples"):  # the vehicle level: exact, at every tick
         ticks = sample_ticks(summary["steps"], args.samples_per_step)
