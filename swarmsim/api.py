@@ -196,7 +196,7 @@ def design(scenario: Scenario | str | os.PathLike) -> Design:
     from swarmsim.theory.design import design as run_design
 
     sc = _scenario(scenario)
-    return run_design(sc.factory, sc.control, sc.transport.delays)
+    return run_design(sc.factory, sc.control, sc.transport.delays, sc.transport.vehicles)
 
 
 def check(

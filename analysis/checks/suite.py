@@ -44,7 +44,9 @@ def run_checks(
     other check is exact, with a stated rounding tolerance."""
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"alpha = {alpha!r}: must lie in (0, 1)")
-    dsg = run_design(scenario.factory, scenario.control, scenario.transport.delays)
+    dsg = run_design(
+        scenario.factory, scenario.control, scenario.transport.delays, scenario.transport.vehicles
+    )
     share = alpha / (2 if montecarlo else 1)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(46,)))
     results = [

@@ -79,7 +79,7 @@ def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress):
             kmod.run_block(
                 t, b0, b1, xi, xo, ring, transit, hist_i, hist_o, uni, dly,
                 kern.src, kern.dst, kern.delays, kern.trip_delays, f.h, kern.gain[:, 0],
-                kern.delta[:, 0], kern.norm_kind, kern.theta_max, kern.flow_in[:, 0],
+                kern.delta[:, 0], kern.norm_kind, kern.theta_max, kern.vehicles, kern.flow_in[:, 0],
                 kern.flow_out[:, 0], dist_row, dist_i, dist_o, kern.compensated, kern.comp_coef,
                 kern.nominal_delays,
                 levels, transit_out, detail_row, u_c, u_a, chunks,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from swarmsim.control.jit import LAWS_DIGEST, compensator_output, guidance
+from swarmsim.control.jit import LAWS_DIGEST, compensator_output, guidance, swarm_draw
 
 __all__ = ["run_block"]
 
@@ -44,6 +44,7 @@ def _compile(laws_digest: str):
         delta,
         norm_kind,
         theta_max,
+        vehicles,
         flow_i,
         flow_o,
         dist_row,
@@ -70,7 +71,7 @@ def _compile(laws_digest: str):
         ``dn`` (N,) its nominal delay (0 = none); ``levels`` (R, T+1, 2N); ``transit_out`` (R, T+1);
         ``dist_row`` (T+1,) index into ``dist_i/dist_o`` (K, N) or -1; ``detail_row`` (R,) row of
         ``uc_out/ua_out`` (K, T, M) or -1. ``chunks``: blocks of replicates run in parallel
-        (a few per thread).
+        (a few per thread). ``vehicles``: the actuator's K per route (1: the actuator (8)).
         """
         r_count, n = xi.shape
         m = src.shape[0]
@@ -103,14 +104,14 @@ def _compile(laws_digest: str):
                         for i in range(n):
                             yi[i] = xi[r, i]
                             yo[i] = xo[r, i]
-                    # 2.-3. guidance with dead zone, one actuator draw per route
+                    # 2.-3. guidance with dead zone, one actuator draw per route (one uniform)
                     drow = detail_row[r]
                     for e in range(m):
                         y = yo[src[e]] - yi[dst[e]]
                         u = guidance(y, gain[e], delta[e], norm_kind, theta_max)
                         uc[e] = u
-                        w = np.float64(uni[r, b, e])
-                        ua[e] = (1.0 if w < u else 0.0) - (1.0 if w < -u else 0.0)
+                        # the actuator: (8) for K = 1, the swarm's binomial count otherwise
+                        ua[e] = swarm_draw(u, np.float64(uni[r, b, e]), vehicles)
                         if drow >= 0:
                             uc_out[drow, t, e] = u
                             ua_out[drow, t, e] = ua[e]

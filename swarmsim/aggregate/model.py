@@ -90,7 +90,9 @@ def simulate_aggregate(
     if first < 0:
         raise ValueError(f"first_replicate = {first_replicate!r} must be an integer >= 0")
     detail = tuple(sorted({int(k) for k in detail if first <= int(k) < first + replicates}))
-    dsg = design_override or design(scenario.factory, scenario.control, scenario.transport.delays)
+    dsg = design_override or design(
+        scenario.factory, scenario.control, scenario.transport.delays, scenario.transport.vehicles
+    )
     kern = StepPlan(scenario, dsg, steps)
     m = scenario.factory.n_routes
     u_c = np.zeros((len(detail), steps, m))

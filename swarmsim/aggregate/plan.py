@@ -60,6 +60,8 @@ class StepPlan:
         self.normalizer = c.normalizer
         self.norm_kind = c.kind  # the law's code (swarmsim.control.laws)
         self.theta_max = c.theta_arg
+        #: The plant's actuator: K candidate vehicles per route (1: the actuator (8)).
+        self.vehicles = int(tr.vehicles)
         fl = scenario.flow_vector()
         self.flow_in, self.flow_out = fl[0::2][:, None], fl[1::2][:, None]
         self.has_flow_in, self.has_flow_out = bool(fl[0::2].any()), bool(fl[1::2].any())

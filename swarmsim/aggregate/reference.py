@@ -10,7 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from swarmsim.aggregate.plan import StepPlan, draw_block
-from swarmsim.control.jit import guidance_ufunc
+from swarmsim.control.jit import guidance_ufunc, swarm_draw_ufunc
 from swarmsim.theory.compensator import compensator_output
 
 __all__ = ["MIN_REPLICATES_PER_THREAD", "simulate_numpy"]
@@ -40,8 +40,8 @@ def _run_chunk(
     hist_o = np.zeros_like(hist_i)
     y_c = np.empty((m, r))
     u_c = np.zeros((m, r))
-    scratch = np.empty((m, r))
     guidance = guidance_ufunc()
+    draw = swarm_draw_ufunc()
     coef = kern.comp_coef.transpose(1, 2, 0)[..., None]  # coef[lag][k]: (N, 1), over PPs
     p = np.empty((n, r))
     block = draw_block(steps, m, r)
@@ -79,11 +79,9 @@ def _run_chunk(
             np.subtract(xo[kern.src], xi[kern.dst], out=y_c)
         # 2. guidance u_c = f(L y_c), zero in the dead zone
         guidance(y_c, kern.gain, kern.delta, kern.norm_kind, kern.theta_max, out=u_c)
-        # 3. one actuator draw per route: +1 w.p. u_c (u_c > 0), -1 w.p. -u_c (u_c < 0)
-        uu = uni_t[b]
-        u_a = np.less(uu, u_c).astype(np.float64)
-        np.negative(u_c, out=scratch)
-        u_a -= np.less(uu, scratch)
+        # 3. one actuator draw per route at its uniform: (8) for K = 1 (+1 w.p. u_c > 0,
+        # -1 w.p. -u_c), sign(u_c) Bin(K, |u_c| / K) units for the swarm (swarm_draw)
+        u_a = draw(u_c, uni_t[b].astype(np.float64), kern.vehicles)
         for j, k in enumerate(detail_local):
             uc_out[j, t] = u_c[:, k]
             ua_out[j, t] = u_a[:, k]

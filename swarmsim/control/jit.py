@@ -23,10 +23,18 @@ import numba
 import numpy as np
 from numba.extending import register_jitable
 
-from swarmsim.control import laws
+from swarmsim.control import actuator, laws
 from swarmsim.theory import compensator
 
-__all__ = ["LAWS_DIGEST", "compensator_output", "guidance", "guidance_ufunc", "normalize_ufunc"]
+__all__ = [
+    "LAWS_DIGEST",
+    "compensator_output",
+    "guidance",
+    "guidance_ufunc",
+    "normalize_ufunc",
+    "swarm_draw",
+    "swarm_draw_ufunc",
+]
 
 for _f in (laws.atan, laws.normalize):
     register_jitable(inline="always")(_f)
@@ -34,9 +42,11 @@ for _f in (laws.atan, laws.normalize):
 guidance = register_jitable(inline="always")(laws.guidance)
 #: The compensator output (41-a), callable from compiled code.
 compensator_output = register_jitable(inline="always")(compensator.compensator_output)
+#: The swarm actuator's draw, callable from compiled code.
+swarm_draw = register_jitable(inline="always")(actuator.swarm_draw)
 
 LAWS_DIGEST = hashlib.sha256(
-    b"".join(Path(m.__file__).read_bytes() for m in (laws, compensator))
+    b"".join(Path(m.__file__).read_bytes() for m in (laws, compensator, actuator))
 ).hexdigest()
 
 
@@ -52,3 +62,9 @@ def guidance_ufunc() -> np.ufunc:
 def normalize_ufunc() -> np.ufunc:
     """``f = normalize_ufunc(kind, theta, theta_max)`` element-wise (a ufunc)."""
     return numba.vectorize(["float64(int64, float64, float64)"], cache=True)(laws.normalize)
+
+
+@cache
+def swarm_draw_ufunc() -> np.ufunc:
+    """``u_a = swarm_draw_ufunc(u_c, w, vehicles)`` element-wise (a ufunc)."""
+    return numba.vectorize(["float64(float64, float64, int64)"], cache=True)(actuator.swarm_draw)

@@ -30,6 +30,11 @@ class ControlSpec:
         ``procedure2`` only: the compensator's nominal delay ``d_n`` in steps, one number or
         one per PP (0 = no compensator at that PP). ``None`` uses each PP's true inbound
         delay when that is fixed.
+    dead_zone:
+        ``None`` (the default): the controllers apply the smallest dead zone that makes the
+        route OSP with index ``delta`` under the scenario's actuator (``delta`` itself for the
+        single actuator, wider for a swarm; docs/theory.md, 9). A number (units of material),
+        or one per route, overrides it (experiments and counterexamples).
     """
 
     law: str = "procedure1"
@@ -38,6 +43,7 @@ class ControlSpec:
     delta: str | float | tuple[float, ...] = "min"
     theta_max: float | None = None
     nominal_delay: int | tuple[int, ...] | None = None
+    dead_zone: float | tuple[float, ...] | None = None
 
     def gain_per_route(self, m: int) -> np.ndarray:
         return np.broadcast_to(np.asarray(self.gain, dtype=float), (m,)).copy()

@@ -14,6 +14,7 @@ __all__ = [
     "MAX_PPS",
     "MAX_ROUTES",
     "MAX_SCENARIO_BYTES",
+    "MAX_SWARM_VEHICLES",
     "MIN_POSITION_INTERVAL",
 ]
 
@@ -45,3 +46,8 @@ MAX_MATERIAL = 1e12
 MIN_POSITION_INTERVAL = 0.01
 #: Largest scenario file, bytes (a 5,000-PP explicit graph with positions is about 1 MB).
 MAX_SCENARIO_BYTES = 16 * 2**20
+#: Most candidate vehicles per route of the swarm actuator (``[transport] actuator``). A
+#: route's draw walks the binomial law from 0 up to the count it moves (a few terms, as the
+#: mean is ``|u_c| <= 1``), so K costs nothing per step; the bound keeps a typo (10**9) from
+#: standing for a design no floor can have.
+MAX_SWARM_VEHICLES = 10_000

@@ -6,7 +6,9 @@ for a commented example. In short::
     name, description, steps, seed           top level
     [factory]    topology, size, routes, positions, production_gain, input_levels, output_levels
     [control]    law, normalizer, gain, delta, nominal_delay, theta_max
-    [transport]  delay = 5 | [5, 6, ...] | {min = 8, max = 12, per = "route" | "trip"}
+    [control]    ... dead_zone (optional override of the derived dead zone)
+    [transport]  delay = 5 | [5, 6, ...] | {min = 8, max = 12, per = "route" | "trip"},
+                 actuator = "single" | {model = "swarm", vehicles = K}
     [[flows]]    pp, buffer, rate
     [[disturbances]]  step, pp, buffer, amount
     [vehicles]   any table; kept raw for the vehicle-level simulator, which validates it
@@ -56,8 +58,16 @@ from swarmsim.scenario.limits import (
     MAX_PPS,
     MAX_ROUTES,
     MAX_SCENARIO_BYTES,
+    MAX_SWARM_VEHICLES,
 )
-from swarmsim.scenario.model import BUFFERS, Disturbance, Flow, Scenario, TransportSpec
+from swarmsim.scenario.model import (
+    ACTUATOR_MODELS,
+    BUFFERS,
+    Disturbance,
+    Flow,
+    Scenario,
+    TransportSpec,
+)
 
 __all__ = ["DEFAULT_SEED", "TOPOLOGY_NAMES", "load_scenario", "parse_scenario"]
 
@@ -98,8 +108,17 @@ _FACTORY_KEYS = (
     "input_levels",
     "output_levels",
 )
-_CONTROL_KEYS = ("law", "normalizer", "gain", "delta", "nominal_delay", "theta_max")
-_TRANSPORT_KEYS = ("delay",)
+_CONTROL_KEYS = (
+    "law",
+    "normalizer",
+    "gain",
+    "delta",
+    "dead_zone",
+    "nominal_delay",
+    "theta_max",
+)
+_TRANSPORT_KEYS = ("delay", "actuator")
+_ACTUATOR_KEYS = ("model", "vehicles")
 _DELAY_RANGE_KEYS = ("min", "max", "per")
 _FLOW_KEYS = ("pp", "buffer", "rate")
 _DISTURBANCE_KEYS = ("step", "pp", "buffer", "amount")
@@ -340,10 +359,41 @@ def _delay_int(ctx: Checker, key: str, value: Any, maximum: int = MAX_DELAY, why
     )
 
 
+def _parse_actuator(ctx: Checker, value: Any) -> tuple[str, int]:
+    """``(model, K)`` of ``transport.actuator``: ``"single"`` (K = 1), ``{model = "single"}``
+    or ``{model = "swarm", vehicles = K}``."""
+    key = "transport.actuator"
+    allowed = f'"single", or a table {{model = "swarm", vehicles = K}} with K in 1..{MAX_SWARM_VEHICLES:,}'
+    if isinstance(value, str):
+        if value != "single":
+            ctx.fail(key, value, allowed)
+        return "single", 1
+    if not isinstance(value, dict):
+        ctx.fail(key, value, allowed)
+    ctx.check_keys(key, value, _ACTUATOR_KEYS, required=("model",))
+    model = ctx.choice(f"{key}.model", value["model"], ACTUATOR_MODELS)
+    if model == "single":
+        if "vehicles" in value:
+            ctx.fail(f"{key}.vehicles", value["vehicles"], 'only allowed with model = "swarm"')
+        return "single", 1
+    if "vehicles" not in value:
+        ctx.fail(f"{key}.vehicles", MISSING, 'required with model = "swarm": an integer K >= 1')
+    k = ctx.integer(f"{key}.vehicles", value["vehicles"], minimum=1, maximum=MAX_SWARM_VEHICLES)
+    return "swarm", k
+
+
 def _parse_transport(
     ctx: Checker, table: dict[str, Any], factory: Factory, seed: int
 ) -> TransportSpec:
     ctx.check_keys("transport", table, _TRANSPORT_KEYS)
+    actuator, vehicles = _parse_actuator(ctx, table.get("actuator", "single"))
+    spec = _parse_delays(ctx, table, factory, seed)
+    return dataclasses.replace(spec, actuator=actuator, vehicles=vehicles)
+
+
+def _parse_delays(
+    ctx: Checker, table: dict[str, Any], factory: Factory, seed: int
+) -> TransportSpec:
     m = factory.n_routes
     delay = table.get("delay", 0)
     key = "transport.delay"
@@ -434,6 +484,18 @@ def _parse_control(
     else:
         delta = ctx.per_item("control.delta", raw_delta, m, "route", dead_zone)
 
+    dead_zone_override: float | tuple[float, ...] | None = None
+    if "dead_zone" in table:
+        if law == "consensus":
+            ctx.fail("control.dead_zone", table["dead_zone"], 'law = "consensus" has no dead zone')
+
+        def width(key: str, v: Any) -> float:
+            return ctx.number(key, v, low=0.0, what=" (units of material)")
+
+        dead_zone_override = ctx.per_item(
+            "control.dead_zone", table["dead_zone"], m, "route", width
+        )
+
     nominal: int | tuple[int, ...] | None = None
     if "nominal_delay" in table:
         if law != "procedure2":
@@ -474,6 +536,7 @@ def _parse_control(
         delta=delta,
         theta_max=theta_max,
         nominal_delay=nominal,
+        dead_zone=dead_zone_override,
     )
 
 

@@ -16,12 +16,23 @@ from swarmsim.factory.factory import Factory
 if TYPE_CHECKING:
     from swarmsim.vehicles.config import VehicleConfig
 
-__all__ = ["BUFFERS", "DELAY_KINDS", "Disturbance", "Flow", "Scenario", "TransportSpec"]
+__all__ = [
+    "ACTUATOR_MODELS",
+    "BUFFERS",
+    "DELAY_KINDS",
+    "Disturbance",
+    "Flow",
+    "Scenario",
+    "TransportSpec",
+]
 
 BUFFERS = ("input", "output")
 #: ``fixed``: one delay per route; ``route``: an integer range drawn once per route from
 #: the scenario seed; ``trip``: an integer range drawn anew for every dispatch.
 DELAY_KINDS = ("fixed", "route", "trip")
+#: ``single``: the actuator (8), one vehicle's draw per route and step; ``swarm``: K candidate
+#: vehicles per route each take a unit with probability ``|u_c| / K`` (docs/theory.md, 9).
+ACTUATOR_MODELS = ("single", "swarm")
 
 
 @dataclass(frozen=True)
@@ -30,12 +41,16 @@ class TransportSpec:
 
     ``delays`` is ``(M,)`` int steps for ``fixed`` and ``route`` (after the draw);
     ``low``/``high`` is the inclusive integer range for ``route`` and ``trip``.
+    ``actuator`` is ``single`` (the actuator (8)) or ``swarm``; ``vehicles`` is the swarm's
+    K candidate vehicles per route (1 for ``single``).
     """
 
     kind: str
     delays: np.ndarray
     low: int = 0
     high: int = 0
+    actuator: str = "single"
+    vehicles: int = 1
 
     @property
     def max_delay(self) -> int:

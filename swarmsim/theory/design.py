@@ -14,6 +14,7 @@ from swarmsim.factory.factory import Factory
 from swarmsim.theory.compensator import DelayCompensator
 from swarmsim.theory.local import gamma_m_no_delay, local_certificate
 from swarmsim.theory.network import MARGIN_TOL, NetworkCondition, network_condition
+from swarmsim.theory.swarm import swarm_dead_zone
 
 __all__ = ["Design", "design", "inbound_delays"]
 
@@ -47,12 +48,20 @@ class Design:
     compensators:
         Per PP, the :class:`DelayCompensator` or None.
     controllers:
-        The route controllers (gains, dead zones ``delta``, normalizer).
+        The route controllers (gains, the dead zones they apply, normalizer).
     network:
         The network condition (47) at the design's ``delta``.
     route_delays:
         ``(M,)`` transport delays in steps the design was made for (reported as
         ``delays``); None falls back to the factory's ``route_delays``.
+    osp_index:
+        ``(M,)`` OSP index ``delta`` of each route cascade, the one (47) requires (units of
+        material); None: the controllers' dead zones (the single actuator's design).
+    vehicles:
+        K candidate vehicles per route of the swarm actuator (1: the actuator (8)).
+    min_dead_zone:
+        ``(M,)`` smallest dead zone that makes each route OSP with index ``osp_index`` under
+        the actuator (:func:`~swarmsim.theory.swarm.swarm_dead_zone`); None: ``delta``.
     """
 
     law: str
@@ -63,11 +72,27 @@ class Design:
     controllers: RouteControllers
     network: NetworkCondition
     route_delays: np.ndarray | None = None
+    osp_index: np.ndarray | None = None
+    vehicles: int = 1
+    min_dead_zone: np.ndarray | None = None
 
     @property
     def delta(self) -> np.ndarray:
-        """``(M,)`` dead zones, units of material."""
+        """``(M,)`` OSP index ``delta`` of each route (the one (47) requires), units of material."""
+        return self.controllers.delta if self.osp_index is None else self.osp_index
+
+    @property
+    def dead_zone(self) -> np.ndarray:
+        """``(M,)`` dead zones the controllers apply, units of material (``delta`` for K = 1
+        unless ``[control] dead_zone`` overrides it)."""
         return self.controllers.delta
+
+    @property
+    def dead_zone_admissible(self) -> np.ndarray:
+        """``(M,)`` True where the applied dead zone is at least the smallest one the route's
+        OSP index needs under the actuator (docs/theory.md, 9)."""
+        need = self.delta if self.min_dead_zone is None else self.min_dead_zone
+        return self.dead_zone >= need
 
     @property
     def delta_min(self) -> float:
@@ -84,14 +109,17 @@ class Design:
 
     @property
     def verdict(self) -> str:
-        """``stable`` when (47) holds with OSP routes; ``passive only`` for consensus; else ``violated``.
+        """``stable`` when (47) holds with OSP routes; ``passive only`` for consensus; else
+        ``violated`` (also when a route's dead zone is narrower than its OSP index ``delta``
+        needs under the actuator: that route is not OSP with index ``delta``).
 
         This judges the design's own model: the plant with the delays the design assumes
         (:meth:`delay_mismatches` lists the PPs where the plant's delays differ from them).
         """
         if not self.osp:
             return "passive only"
-        return "stable" if self.network.holds else "violated"
+        ok = self.network.holds and bool(self.dead_zone_admissible.all())
+        return "stable" if ok else "violated"
 
     @property
     def margin_tolerance(self) -> float:
@@ -144,7 +172,13 @@ class Design:
             "gain": self.controllers.gain.tolist(),
             "gamma_m": self.gamma_m.tolist(),
             "nominal_delay": self.nominal_delay.tolist(),
+            "actuator": "single" if self.vehicles == 1 else "swarm",
+            "vehicles": self.vehicles,
             "delta": self.delta.tolist(),
+            "dead_zone": self.dead_zone.tolist(),
+            "min_dead_zone": (
+                self.delta if self.min_dead_zone is None else self.min_dead_zone
+            ).tolist(),
             "delta_min": self.delta_min,
             "cyclic_formula": self.network.cyclic_formula,
             "margin": self.margin,
@@ -170,12 +204,20 @@ def _per(key: str, value, size: int, what: str) -> np.ndarray:
     return arr
 
 
-def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None = None) -> Design:
+def design(
+    factory: Factory,
+    spec: ControlSpec,
+    route_delays: np.ndarray | None = None,
+    vehicles: int = 1,
+) -> Design:
     """Run the design procedure named by ``spec.law`` on ``factory``.
 
     ``route_delays`` (steps, per route) are the delays the plant really has, used to pick
     the compensator's nominal delay when ``spec.nominal_delay`` is None; they default to
-    the factory's ``route_delays``.
+    the factory's ``route_delays``. ``vehicles`` is the swarm actuator's K per route (1: the
+    actuator (8)): ``delta`` stays the OSP index (47) requires, and the controllers apply the
+    dead zone that index needs under the actuator (:func:`swarm_dead_zone`), or
+    ``spec.dead_zone`` where it is given.
     """
     if spec.law not in LAWS:
         raise DesignError(f"law = {spec.law!r}: allowed are {', '.join(LAWS)}")
@@ -226,11 +268,33 @@ def design(factory: Factory, spec: ControlSpec, route_delays: np.ndarray | None 
         if not np.all(np.isfinite(delta) & (delta >= 0)):
             raise DesignError(f"control.delta = {spec.delta!r}: must be 'min' or numbers >= 0")
     gain = _per("control.gain", spec.gain, m, "one per route")
+    if isinstance(vehicles, bool) or int(vehicles) != vehicles or vehicles < 1:
+        raise DesignError(f"vehicles = {vehicles!r}: the swarm actuator needs an integer K >= 1")
+    vehicles = int(vehicles)
     try:
-        controllers = RouteControllers(spec.normalizer, gain, delta, spec.theta_max)
+        # The derived dead zone needs the normalizer without its dead zone: checked first.
+        bare = RouteControllers(spec.normalizer, gain, np.zeros(m), spec.theta_max)
+        need = swarm_dead_zone(delta, vehicles, bare.f, gain) if vehicles > 1 else delta.copy()
+        if spec.dead_zone is None:
+            applied = need
+        else:
+            applied = _per("control.dead_zone", spec.dead_zone, m, "one per route")
+        controllers = RouteControllers(spec.normalizer, gain, applied, spec.theta_max)
     except ValueError as exc:  # bad gain, normalizer or theta_max: one error type for callers
         raise DesignError(f"control: {exc}") from exc
     # base was evaluated at delta_min already: reuse it for delta = "min" (one eigen-solve less)
     at_min = spec.law != "consensus" and isinstance(spec.delta, str)
     net = base if at_min else network_condition(factory.B, gamma, delta)
-    return Design(spec.law, factory, gamma, d_n, comps, controllers, net, np.asarray(delays))
+    return Design(
+        spec.law,
+        factory,
+        gamma,
+        d_n,
+        comps,
+        controllers,
+        net,
+        np.asarray(delays),
+        osp_index=delta,
+        vehicles=vehicles,
+        min_dead_zone=need,
+    )

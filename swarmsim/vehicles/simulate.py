@@ -114,6 +114,15 @@ def simulate_vehicles(
     requested = config.fleet
     if config.mode == "aggregate" or config.fleet is None:
         _check_auto_fleet(scenario, config, _delay_offset)
+    if scenario.transport.vehicles > 1:
+        # issue 12, section 2: the floor's K candidate vehicles per route are not built yet
+        raise ScenarioError(
+            scenario.source,
+            "transport.actuator",
+            {"model": "swarm", "vehicles": scenario.transport.vehicles},
+            "the single actuator at the vehicle level; the swarm actuator runs in the "
+            "aggregate model (swarmsim run --model aggregate)",
+        )
     dsg = design(scenario.factory, scenario.control, scenario.transport.delays)
     first = int(first_replicate)
     if first < 0:
