@@ -172,7 +172,9 @@ def test_kernel_cache_is_keyed_on_the_laws_source():
     from swarmsim.theory import compensator
 
     want = hashlib.sha256(
-        (PACKAGE / "control" / "laws.py").read_bytes() + Path(compensator.__file__).read_bytes()
+        (PACKAGE / "control" / "laws.py").read_bytes()
+        + Path(compensator.__file__).read_bytes()
+        + (PACKAGE / "control" / "actuator.py").read_bytes()  # the swarm actuator's draw
     ).hexdigest()
     assert want == jit.LAWS_DIGEST
     cells = [c.cell_contents for c in kernel.run_block.py_func.__closure__]
