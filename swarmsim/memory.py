@@ -28,7 +28,9 @@ __all__ = [
     "run_memory",
 ]
 
-#: The aggregate kernel once compiled by numba (measured: about 50 MB above the imports).
+#: The aggregate kernel once compiled by numba and cached on disk (measured: about 50 MB
+#: above the imports). The first run after an install compiles it cold, which takes about
+#: 300 MB more; the estimate does not count that one-off cost.
 COMPILE_BYTES = 60 * 2**20
 #: Writing one batch of a table: the frame, pandas' and pyarrow's copies and the parquet
 #: encoder (measured: about 70 MB for 500,000 rows).
