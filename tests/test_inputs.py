@@ -285,38 +285,21 @@ print(json.dumps({"code": code, "peak": peak, **seen}))
 """
 
 
-def argv_scenario(argv: tuple[str, ...]) -> str:
-    """The scenario of a ``swarmsim run`` argument list (its first argument)."""
-    return argv[0]
-
-
 def measure_run(tmp_path: Path, *argv: str) -> dict:
     """Run ``swarmsim run ARGV`` in a fresh process; its peak resident size (ru_maxrss) and
     the parts of the memory guard's estimate."""
     import subprocess
     import sys
 
-    # Warm numba's on-disk cache of the kernel first: COMPILE_BYTES is the cached kernel's
-    # cost, and a cold compile (the first run after an install) takes about 300 MB more, which
-    # made this figure depend on the order the tests ran in.
+    # Warm numba's on-disk caches first with the same run: the estimate counts the compiled
+    # code as cached (COMPILE_BYTES), and a cold compile of any function this run's path uses
+    # (the first run after an install) takes several hundred MB more; in a fresh clone that
+    # made the first measurement fail and every later one pass.
     warm = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "swarmsim",
-            "run",
-            argv_scenario(argv),
-            "-R",
-            "1",
-            "--steps",
-            "2",
-            "-q",
-            "--out",
-            str(tmp_path / "warm"),
-        ],
+        [sys.executable, "-m", "swarmsim", "run", *argv, "-q", "--out", str(tmp_path / "warm")],
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=1800,
     )
     assert warm.returncode == 0, warm.stderr[-2000:]
     out = tmp_path / "out"
