@@ -323,6 +323,7 @@ def _check_memory_figures(data: dict, three_x: bool = True) -> None:
         assert peak <= 3 * levels, (peak / 2**20, levels / 2**20)
 
 
+@pytest.mark.bench  # a memory target: a benchmark (its figure varied by 300 MB inside the suite)
 def test_memory_of_a_long_single_replicate_is_estimated_and_bounded(tmp_path):
     """-R 1 with many steps: the tidy tables are written in batches of steps (a single
     replicate was one frame, 7.8 GB for 0.96 GB of levels at 10^7 steps)."""
@@ -332,7 +333,7 @@ def test_memory_of_a_long_single_replicate_is_estimated_and_bounded(tmp_path):
     _check_memory_figures(data, three_x=False)
 
 
-@pytest.mark.slow
+@pytest.mark.bench  # memory targets are benchmarks, run with -m bench
 @pytest.mark.parametrize(
     "argv",
     [["-R", "1", "--steps", "10000000"], ["-R", "1000000", "--steps", "20", "--detail"]],
