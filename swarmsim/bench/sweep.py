@@ -1,11 +1,13 @@
 """Benchmarks of runs at scale (``swarmsim bench --suite sweep``): sweeps, reductions, workers.
 
 Every figure is measured in a fresh subprocess (its own peak memory, no warm caches from
-another case), the compared pairs one right after the other on the same machine:
+another case), the compared pairs one right after the other on the same machine, in
+:data:`ROUNDS` alternating rounds (medians) where one figure is a ratio of two commands.
+End to end with full trajectories (one ``simulate_aggregate`` call, case 2-2, R = 10^4,
+beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end to end``
+(:mod:`swarmsim.bench.aggregate`), which carries item 8's target; it is not measured twice.
 
-* end to end with full trajectories: one ``simulate_aggregate`` call, case 2-2, R = 10^4
-  (seeding, allocation, stepping), compiled kernel beside the NumPy reference;
-* reduced: the same replicates through ``run --reduce``'s pipeline
+* reduced: case 2-2, R = 10^4, through ``run --reduce``'s pipeline
   (:func:`swarmsim.cli.run_reduce.reduce_replicates`: chunks simulated, reduced to per-step
   statistics and per-replicate metrics, dropped), beside the same chunks only simulated;
 * a sweep's throughput against one run of the same total replicates (both reduced, both
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -34,12 +37,15 @@ from swarmsim.bench import bench_row
 __all__ = ["TARGETS", "run_benchmarks"]
 
 TARGETS = {
-    "full": 1e8,  # buffer-steps/s, end to end with full trajectories
     "reduced": 2e8,  # buffer-steps/s, reduced
     "sweep_ratio": 0.8,  # sweep throughput / one run's
     "vehicle_ratio": 1.7,  # 2 workers / 1 worker
     "reduce_memory_mib": 1024.0,  # 100,000 replicates of case 2-3, reduced
 }
+#: Alternating rounds of the compared commands (medians); 1 for --quick.
+ROUNDS = 2
+#: Timed calls of the reduced pipeline in one process (median), after one call of the size.
+REPEATS = 3
 
 
 def _python(code: str) -> dict:
@@ -50,52 +56,46 @@ def _python(code: str) -> dict:
 
 
 def _command(args: list[str]) -> dict:
-    """Wall time and peak memory of a ``swarmsim`` command in its own process."""
+    """Wall time and peak memory of a ``swarmsim`` command in its own process: the larger of
+    the process's own high-water mark (``VmHWM``) and its children's ``ru_maxrss`` (worker
+    processes forked by the forkserver, which starts small, so theirs is their own)."""
     code = (
         "import json, resource, sys, time\n"
         "from swarmsim.cli.main import main\n"
+        "from swarmsim.memory import peak_resident_bytes\n"
         "t = time.perf_counter()\n"
         f"rc = main({args!r})\n"
         "wall = time.perf_counter() - t\n"
-        "rss = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,"
-        " resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024\n"
+        "rss = max(peak_resident_bytes() / 2**20,"
+        " resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)\n"
         "print(json.dumps({'rc': rc, 'wall_s': wall, 'peak_rss_mib': rss}))\n"
     )
-    return _python(code)
+    out = _python(code)
+    if out["rc"] != 0:  # a failed command's time is not a figure
+        raise RuntimeError(f"benchmark command swarmsim {' '.join(args)} exited {out['rc']}")
+    return out
 
 
-def _full(reps: int, backend: str) -> dict:
+def _reduced(reps: int, repeats: int) -> dict:
     code = f"""
-import json, time
-from swarmsim.aggregate import simulate_aggregate
-from swarmsim.scenario import load_scenario
-sc = load_scenario("paper/case-2-2")
-simulate_aggregate(sc, 4, 1, 5, backend={backend!r})  # load the kernel
-t = time.perf_counter()
-res = simulate_aggregate(sc, {reps}, 1, None, detail=(), backend={backend!r})
-wall = time.perf_counter() - t
-print(json.dumps({{"wall_s": wall, "work": {reps} * res.steps * sc.factory.n_buffers}}))
-"""
-    return _python(code)
-
-
-def _reduced(reps: int) -> dict:
-    code = f"""
-import json, time
+import json, statistics, time
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.cli.run_reduce import REDUCE_CHUNK, reduce_replicates
 from swarmsim.scenario import load_scenario
 sc = load_scenario("paper/case-2-2")
-reduce_replicates(sc, 2 * REDUCE_CHUNK, 1, 5)  # imports (scipy.stats), kernels, the merge
-t = time.perf_counter()
-reduce_replicates(sc, {reps}, 1, None)
-wall = time.perf_counter() - t
-t = time.perf_counter()
-for first in range(0, {reps}, REDUCE_CHUNK):
-    simulate_aggregate(sc, min(REDUCE_CHUNK, {reps} - first), 1, None, detail=(),
-                       first_replicate=first)
-sim = time.perf_counter() - t
-print(json.dumps({{"wall_s": wall, "sim_s": sim, "work": {reps} * sc.steps * sc.factory.n_buffers}}))
+reduce_replicates(sc, {reps}, 1, None)  # imports (scipy.stats), kernels, the merge, memory
+walls, sims = [], []
+for _ in range({repeats}):
+    t = time.perf_counter()
+    reduce_replicates(sc, {reps}, 1, None)
+    walls.append(time.perf_counter() - t)
+    t = time.perf_counter()
+    for first in range(0, {reps}, REDUCE_CHUNK):
+        simulate_aggregate(sc, min(REDUCE_CHUNK, {reps} - first), 1, None, detail=(),
+                           first_replicate=first)
+    sims.append(time.perf_counter() - t)
+print(json.dumps({{"wall_s": statistics.median(walls), "sim_s": statistics.median(sims),
+                  "work": {reps} * sc.steps * sc.factory.n_buffers}}))
 """
     return _python(code)
 
@@ -124,20 +124,8 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         shown = f">= {target:g}" if key != "reduce_memory_mib" else f"< {target:g}"
         rows.append(bench_row(name, value, unit, shown, ok if judge else None, note))
 
-    comp = _full(reps, "compiled")
-    ref = _full(reps, "numpy")
-    rate = comp["work"] / comp["wall_s"]
-    ref_rate = ref["work"] / ref["wall_s"]
-    row(
-        f"case-2-2 R={reps} end to end, full trajectories",
-        rate,
-        "buffer-steps/s",
-        "full",
-        rate >= TARGETS["full"],
-        f"simulate_aggregate {comp['wall_s']:.2f} s; NumPy reference {ref_rate:.3g} "
-        f"buffer-steps/s ({rate / ref_rate:.1f}x)",
-    )
-    red = _reduced(reps)
+    rounds = 1 if quick else ROUNDS
+    red = _reduced(reps, 1 if quick else REPEATS)
     r_rate = red["work"] / red["wall_s"]
     row(
         f"case-2-2 R={reps} end to end, reduced",
@@ -146,7 +134,8 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         "reduced",
         r_rate >= TARGETS["reduced"],
         f"run --reduce's pipeline {red['wall_s']:.2f} s (statistics and metrics beside the "
-        f"simulation); the same chunks simulated alone {red['sim_s']:.2f} s",
+        f"simulation; median of {1 if quick else REPEATS}); the same chunks simulated alone "
+        f"{red['sim_s']:.2f} s",
     )
     sweep_reps = 4_000 if quick else 100_000
     with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
@@ -157,32 +146,43 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
             f"replicates = {per}\nseed = 1\nreduce = true\nchunk = {min(2500, per)}\n"
             '[grid]\n"control.gain" = [0.7, 0.73, 0.75, 0.77]\n'
         )
-        one = _command(
-            ["run", "paper/case-2-2", "-R", str(sweep_reps), "--reduce", "-q", "--out",
-             f"{tmp}/run"]
-        )  # fmt: skip
-        many = _command(["sweep", str(sweep_file), "-q", "--out", f"{tmp}/sweep"])
-    ratio = one["wall_s"] / many["wall_s"]
+        ones, manys = [], []
+        for k in range(rounds):
+            ones.append(
+                _command(
+                    ["run", "paper/case-2-2", "-R", str(sweep_reps), "--reduce", "-q", "--out",
+                     f"{tmp}/run-{k}"]
+                )["wall_s"]
+            )  # fmt: skip
+            manys.append(
+                _command(["sweep", str(sweep_file), "-q", "--out", f"{tmp}/sweep-{k}"])["wall_s"]
+            )
+    one, many = statistics.median(ones), statistics.median(manys)
+    ratio = one / many
     row(
         f"sweep 4 points x {per} vs one run of {sweep_reps} (reduced)",
         ratio,
         "x",
         "sweep_ratio",
         ratio >= TARGETS["sweep_ratio"],
-        f"run --reduce {one['wall_s']:.2f} s, sweep on {os.cpu_count()} workers "
-        f"{many['wall_s']:.2f} s (whole commands)",
+        f"run --reduce {one:.2f} s, sweep on {os.cpu_count()} workers {many:.2f} s (whole "
+        f"commands, medians of {rounds} alternating rounds)",
     )
     vr, vs = (4, 30) if quick else (800, 300)
-    v1 = _vehicles(1, vr, vs)
-    v2 = _vehicles(2, vr, vs)
-    vratio = v1["wall_s"] / v2["wall_s"]
+    v1s, v2s = [], []
+    for _ in range(rounds):
+        v1s.append(_vehicles(1, vr, vs)["wall_s"])
+        v2s.append(_vehicles(2, vr, vs)["wall_s"])
+    v1, v2 = statistics.median(v1s), statistics.median(v2s)
+    vratio = v1 / v2
     row(
         f"vehicle level R={vr}: 2 workers vs 1",
         vratio,
         "x",
         "vehicle_ratio",
         vratio >= TARGETS["vehicle_ratio"],
-        f"1 worker {v1['wall_s']:.2f} s, 2 workers {v2['wall_s']:.2f} s (vehicles/case-2-3-floor)",
+        f"1 worker {v1:.2f} s, 2 workers {v2:.2f} s (vehicles/case-2-3-floor, medians of "
+        f"{rounds} alternating rounds)",
     )
     big = 5_000 if quick else 100_000
     with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
