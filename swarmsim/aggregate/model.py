@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from swarmsim.aggregate.compiled import simulate_compiled
+from swarmsim.aggregate.compiled import simulate_compiled, stream_compiled
 from swarmsim.aggregate.plan import StepPlan
 from swarmsim.aggregate.reference import simulate_numpy
 from swarmsim.aggregate.result import AggregateResult, levels_frame
@@ -33,7 +34,14 @@ from swarmsim.rng import replicate_streams
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design, design
 
-__all__ = ["STREAMS", "AggregateResult", "levels_frame", "simulate_aggregate"]
+__all__ = [
+    "STREAMS",
+    "AggregateResult",
+    "StreamedRun",
+    "levels_frame",
+    "simulate_aggregate",
+    "stream_aggregate",
+]
 
 #: Named random streams of a replicate (swarmsim.rng): actuator draws, per-trip delays.
 STREAMS = ("actuator", "delay")
@@ -88,13 +96,9 @@ def simulate_aggregate(
     seed, steps = scenario.run_parameters(seed, steps, replicates)
     if backend not in ("compiled", "numpy"):
         raise ValueError(f"backend = {backend!r}: allowed are 'compiled', 'numpy'")
-    first = int(first_replicate)
-    if first < 0:
-        raise ValueError(f"first_replicate = {first_replicate!r} must be an integer >= 0")
+    first = _first_replicate(first_replicate)
     detail = tuple(sorted({int(k) for k in detail if first <= int(k) < first + replicates}))
-    dsg = design_override or design(
-        scenario.factory, scenario.control, scenario.transport.delays, scenario.transport.vehicles
-    )
+    dsg = design_override or _design(scenario)
     kern = StepPlan(scenario, dsg, steps)
     m = scenario.factory.n_routes
     u_c = np.zeros((len(detail), steps, m))
@@ -126,4 +130,93 @@ def simulate_aggregate(
         wall_s=wall,
         backend=backend,
         first_replicate=first,
+    )
+
+
+def _first_replicate(value: int) -> int:
+    first = int(value)
+    if first < 0:
+        raise ValueError(f"first_replicate = {value!r} must be an integer >= 0")
+    return first
+
+
+def _design(scenario: Scenario) -> Design:
+    """The scenario's design procedure, run on its factory, control and transport."""
+    tr = scenario.transport
+    return design(scenario.factory, scenario.control, tr.delays, tr.vehicles)
+
+
+@dataclass(frozen=True)
+class StreamedRun:
+    """What :func:`stream_aggregate` returns (the levels went to its callback).
+
+    ``design``: the design run; ``seed``, ``steps``: the run's root seed and T;
+    ``first_replicate``, ``replicates``: the ensemble indices covered; ``wall_s``: wall time of
+    the simulation and the callbacks, seconds.
+    """
+
+    scenario: Scenario
+    design: Design
+    seed: int
+    steps: int
+    first_replicate: int
+    replicates: int
+    wall_s: float
+
+
+def stream_aggregate(
+    scenario: Scenario,
+    replicates: int,
+    seed: int | None = None,
+    steps: int | None = None,
+    *,
+    first_replicate: int = 0,
+    on_batch: Callable[[int, np.ndarray, np.ndarray], object],
+    threads: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    design_override: Design | None = None,
+) -> StreamedRun:
+    """Simulate like :func:`simulate_aggregate` (compiled backend), handing the replicates to
+    ``on_batch`` batch by batch instead of returning an ``(R, T+1, 2N)`` array.
+
+    The replicates are those of ``simulate_aggregate`` with the same arguments, bit for bit.
+    Batches are the consecutive ranges of
+    :data:`~swarmsim.aggregate.compiled.STREAM_BATCH` (64) replicates from
+    ``first_replicate`` (the last one shorter), the same on any number of threads. Each worker
+    thread steps one batch into buffers of its own and then calls
+    ``on_batch(first, levels, transit)`` on that thread:
+
+    * ``first``: the ensemble index of the batch's first replicate;
+    * ``levels``: ``(b, T+1, 2N)`` float64, C-contiguous, the stock levels (units of
+      material), input and output buffer interleaved per PP as in ``simulate_aggregate``;
+    * ``transit``: ``(b, T+1)`` float64, the units in transit.
+
+    The arrays are overwritten by the thread's next batch once the callback returns: copy what
+    is kept. Callbacks run concurrently on several threads. An exception raised by a callback
+    ends the run (the batches not started are dropped) and is raised here.
+    ``progress`` is called with the replicate-steps done since its last call.
+    """
+    seed, steps = scenario.run_parameters(seed, steps, replicates)
+    first = _first_replicate(first_replicate)
+    if not callable(on_batch):
+        raise TypeError(f"on_batch = {on_batch!r} must be callable(first, levels, transit)")
+    dsg = design_override or _design(scenario)
+    kern = StepPlan(scenario, dsg, steps)
+    names = STREAMS if kern.trip_delays else STREAMS[:1]
+
+    def make_streams(a: int, count: int) -> list[dict[str, np.random.Generator]]:
+        return replicate_streams(seed, count, names, first=a)
+
+    if first + replicates > 2**32 - 1:  # replicate_streams' bound, said before the run
+        raise ValueError(f"replicates {first} .. {first + replicates - 1}: indices must be < 2**32")
+    t0 = time.perf_counter()
+    stream_compiled(kern, scenario, make_streams, first, replicates, on_batch, progress, threads)
+    return StreamedRun(
+        scenario=scenario,
+        design=dsg,
+        seed=seed,
+        steps=steps,
+        first_replicate=first,
+        replicates=int(replicates),
+        wall_s=time.perf_counter() - t0,
     )
