@@ -100,3 +100,21 @@ def test_physical_sweep_variants_are_consistent(monkeypatch):
     (probe,) = seen
     assert probe.vehicles["mode"] == "physical"
     assert_consistent(probe)
+
+
+def test_autonomous_dispatch_cases_and_runs_are_consistent(monkeypatch):
+    ad = importlib.import_module("swarmsim.analysis.studies.autonomous_dispatch")
+    seen: list = []
+    monkeypatch.setattr(ad, "simulate_vehicles", _recorder(seen, stop=True))
+    cases = ad.cases(large=False)
+    for label, sc, _ in cases:
+        assert_consistent(sc)
+        for dispatch in ad.DISPATCH:
+            with pytest.raises(_Seen):
+                ad.replicate_rows(label, sc, dispatch, replicates=1, seed=0)
+    assert len(seen) == 2 * len(cases)
+    short = [sc for label, sc, _ in cases if label.endswith("fleet 12")]
+    assert len(short) == 3 and all(sc.vehicles["fleet"] == 12 for sc in short)
+    for sc in seen:
+        assert sc.vehicles["mode"] == "physical" and sc.vehicles["dispatch"] in ad.DISPATCH
+        assert_consistent(sc)

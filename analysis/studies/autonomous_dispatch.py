@@ -87,10 +87,15 @@ class AutonomousStudy:
     seed: int
 
 
-def _physical(sc: Scenario, dispatch: str, **table) -> Scenario:
-    return dataclasses.replace(
-        sc, vehicles={**sc.vehicles, "mode": "physical", "dispatch": dispatch, **table}
-    )
+def _physical(sc: Scenario, dispatch: str) -> Scenario:
+    """``sc`` on the physical floor under ``dispatch``; through ``with_overrides`` so that
+    its raw table says the same (what a run's summary and any later override start from)."""
+    if not sc.raw:
+        # built field by field (the bench's large factory): there is no raw table to keep in step
+        return dataclasses.replace(
+            sc, vehicles={**sc.vehicles, "mode": "physical", "dispatch": dispatch}
+        )
+    return sc.with_overrides({"vehicles.mode": "physical", "vehicles.dispatch": dispatch})
 
 
 def cases(large: bool = True) -> list[tuple[str, Scenario, int | None]]:
@@ -99,7 +104,7 @@ def cases(large: bool = True) -> list[tuple[str, Scenario, int | None]]:
     for name in ("paper/case-1", "paper/case-2-3", "paper/case-3-3"):
         sc = load_scenario(name)
         out.append((f"{name}, automatic fleet", sc, None))
-        out.append((f"{name}, fleet 12", dataclasses.replace(sc, vehicles={"fleet": 12}), None))
+        out.append((f"{name}, fleet 12", sc.with_overrides({"vehicles.fleet": 12}), None))
     swarm = load_scenario("paper/case-2-3").with_overrides(
         {"transport.actuator": {"model": "swarm", "vehicles": 4}}
     )
