@@ -94,7 +94,14 @@ class SweepResult:
     def plot(self, metric: str, x: str | None = None, y: str | None = None):
         """A matplotlib Figure of ``metric`` (ensemble mean with its 95% CI) over the swept
         keys ``x`` (and ``y``): lines with error bars for one key, a heatmap annotated with
-        the CI half-width for two; one panel per value of any other swept key."""
+        the CI half-width for two; one panel per value of any other swept key.
+
+        A time to an event (``settling_step``, ``recovery_<step>``: the metrics with a
+        ``_settled_fraction`` column) is right-censored where a replicate never got there, so
+        its mean is NaN at such points; it is drawn as its Kaplan-Meier median with the
+        median's 95% CI, and a point whose median is not reached (more than half never got
+        there) is marked (a red triangle at the top of a line panel, a hatched cell with the
+        fraction that got there in a heatmap), not left out."""
         return plot_points(self.points, self.spec.keys, metric, x, y)
 
 
@@ -165,8 +172,7 @@ def _draw_into(fig, points, keys, metric, certified, x=None, y=None) -> int:
     the number of panels."""
 
     keys = list(keys)
-    col = f"{metric}_mean"
-    if col not in points:
+    if f"{metric}_mean" not in points:
         have = sorted(c[: -len("_mean")] for c in points.columns if c.endswith("_mean"))
         raise ValueError(f"metric = {metric!r}: the points table has {', '.join(have)}")
     if not keys:
@@ -187,35 +193,99 @@ def _draw_into(fig, points, keys, metric, certified, x=None, y=None) -> int:
     for ax, (values, frame) in zip(axes, groups, strict=True):
         title = ", ".join(f"{k} = {v}" for k, v in zip(rest, values, strict=True))
         if y is None:
-            frame = frame.sort_values(x)
-            m = frame[col].to_numpy(float)
-            err = np.vstack([m - frame[f"{metric}_ci_low"], frame[f"{metric}_ci_high"] - m])
-            ax.errorbar(frame[x], m, yerr=err, marker="o", capsize=3)
-            ax.set_xlabel(x)
-            ax.set_ylabel(f"{metric} (mean, 95% CI)")
+            _lines(ax, frame.sort_values(x), metric, x)
         else:
             _heatmap(fig, ax, frame, metric, x, y, None if certified is None else certified)
         ax.set_title(f"{metric}: {title}" if title else metric)
     return len(groups)
 
 
+def _timed(points: pd.DataFrame, metric: str) -> bool:
+    """Whether ``metric`` is a right-censored time to an event (it has a settled fraction)."""
+    return f"{metric}_settled_fraction" in points
+
+
+def _estimate(frame: pd.DataFrame, metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What is drawn of ``metric`` per row, with its 95% CI: the ensemble mean, or the
+    Kaplan-Meier median for a time to an event (NaN where it is not reached, upper end inf
+    where the interval reaches past the run)."""
+    stat, ci = ("_median", "_median_ci") if _timed(frame, metric) else ("_mean", "_ci")
+    return tuple(frame[f"{metric}{c}"].to_numpy(float) for c in (stat, f"{ci}_low", f"{ci}_high"))
+
+
+def _word(metric: str) -> str:
+    """The event a time-to-event metric waits for, in words."""
+    return "settled" if metric.startswith("settl") else "recovered"
+
+
+def _lines(ax, frame: pd.DataFrame, metric: str, x: str) -> None:
+    m, low, high = _estimate(frame, metric)
+    xs = frame[x].to_numpy()
+    open_top = np.isinf(high)
+    err = np.vstack([m - low, np.where(open_top, 0.0, high - m)])
+    ax.errorbar(xs, m, yerr=err, marker="o", capsize=3)
+    ax.set_xlabel(x)
+    if not _timed(frame, metric):
+        ax.set_ylabel(f"{metric} (mean, 95% CI)")
+        return
+    ax.set_ylabel(f"{metric} (Kaplan-Meier median, 95% CI)")
+    for xv, mv in zip(xs[open_top & np.isfinite(m)], m[open_top & np.isfinite(m)], strict=True):
+        # the upper end lies past the run: an arrow from the median out of the panel's top
+        ax.annotate(
+            "", xy=(xv, 1.0), xycoords=("data", "axes fraction"), xytext=(xv, mv),
+            textcoords="data", arrowprops={"arrowstyle": "->", "color": "C0"},
+        )  # fmt: skip
+    missing = np.isnan(m)
+    if missing.any():
+        ax.plot(
+            xs[missing], np.full(int(missing.sum()), 0.97), linestyle="none", marker="^",
+            markersize=9, color="red", transform=ax.get_xaxis_transform(),
+            label=f"median not reached (more than half never {_word(metric)})",
+        )  # fmt: skip
+        ax.legend(loc="lower right", fontsize=7)
+
+
 def _heatmap(fig, ax, frame: pd.DataFrame, metric: str, x: str, y: str, certified) -> None:
+    from matplotlib.patches import Rectangle
+
     xs = sorted(frame[x].unique())
     ys = sorted(frame[y].unique())
+    timed = _timed(frame, metric)
     grid = np.full((len(ys), len(xs)), np.nan)
-    half = np.full_like(grid, np.nan)
-    for _, row in frame.iterrows():
+    low, high = np.full_like(grid, np.nan), np.full_like(grid, np.nan)
+    present = np.zeros_like(grid, dtype=bool)  # the cells with a point (NaN: not reached)
+    est = _estimate(frame, metric)
+    fraction = frame[f"{metric}_settled_fraction"].to_numpy(float) if timed else None
+    share = np.full_like(grid, np.nan)
+    for k, (_, row) in enumerate(frame.iterrows()):
         i, j = ys.index(row[y]), xs.index(row[x])
-        grid[i, j] = row[f"{metric}_mean"]
-        half[i, j] = (row[f"{metric}_ci_high"] - row[f"{metric}_ci_low"]) / 2
+        grid[i, j], low[i, j], high[i, j] = (e[k] for e in est)
+        present[i, j] = True
+        if fraction is not None:
+            share[i, j] = fraction[k]
     im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
-    fig.colorbar(im, ax=ax, label=f"{metric} (ensemble mean)")
+    what = "Kaplan-Meier median" if timed else "ensemble mean"
+    fig.colorbar(im, ax=ax, label=f"{metric} ({what})")
     for i, j in itertools.product(range(len(ys)), range(len(xs))):
         if np.isfinite(grid[i, j]):
             ink = "black" if im.norm(grid[i, j]) > 0.6 else "white"  # readable on the colour
+            if timed:  # the median's interval is not symmetric, and may be open above
+                hi = f"{high[i, j]:.3g}" if np.isfinite(high[i, j]) else "∞"
+                ci = f"[{low[i, j]:.3g}, {hi}]"
+            else:
+                ci = f"±{(high[i, j] - low[i, j]) / 2:.2g}"
             ax.text(
-                j, i, f"{grid[i, j]:.3g}\n±{half[i, j]:.2g}", ha="center", va="center",
-                fontsize=7, color=ink,
+                j, i, f"{grid[i, j]:.3g}\n{ci}", ha="center", va="center", fontsize=7,
+                color=ink,
+            )  # fmt: skip
+        elif timed and present[i, j]:
+            # the median is not reached: a hatched cell saying how many got there
+            ax.add_patch(
+                Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="//", edgecolor="grey")
+            )
+            ax.text(
+                j, i, f"median not\nreached\n({share[i, j]:.0%} {_word(metric)})", ha="center",
+                va="center", fontsize=7, color="black",
             )  # fmt: skip
     if certified is not None:
         mask = np.zeros_like(grid, dtype=bool)
