@@ -10,7 +10,9 @@ In one run:
     two floors: ``busy_scenario`` (half of the trips are empty returns; a trip is any
     vehicle movement) and ``loaded_ring_scenario`` (every trip loaded, as in (b));
 (d) a 200-PP random factory with 5,000 vehicles over 300 steps: wall time (target < 60 s)
-    and peak memory (target < 1 GiB), measured in a fresh subprocess (``ru_maxrss``);
+    and peak memory (target < 1 GiB), measured in a fresh subprocess (its own ``VmHWM``,
+    :func:`swarmsim.memory.peak_resident_bytes`: ``ru_maxrss`` would start from the
+    parent's peak);
 (e) the same kind of factory at 2,000 PPs (about 3,000 routes) with 50,000 vehicles over
     300 steps, once per ``[vehicles] dispatch`` mode the configuration offers: wall time
     (target < 10 s) and peak memory (target < 1 GiB), each in a fresh subprocess; and the
@@ -25,7 +27,6 @@ subprocesses do).
 from __future__ import annotations
 
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -37,6 +38,7 @@ import simpy
 from swarmsim.bench import bench_row
 from swarmsim.control.spec import ControlSpec
 from swarmsim.factory import Factory, cycle, random_factory
+from swarmsim.memory import peak_resident_bytes
 from swarmsim.scenario.model import Scenario, TransportSpec
 from swarmsim.vehicles import config as vehicle_config
 from swarmsim.vehicles.simulate import simulate_vehicles
@@ -203,7 +205,8 @@ def large_run(n: int = 200, fleet: int = 5000, dispatch: str = "fleet", steps: i
     res = simulate_vehicles(sc, replicates=1, seed=3, detail=())
     wall = time.perf_counter() - t0
     s = res.summary()
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
+    # VmHWM, not ru_maxrss: the latter starts from the parent's peak (vfork + exec)
+    peak = peak_resident_bytes()
     return {
         "wall_s": wall,
         "peak_bytes": peak,
@@ -319,6 +322,30 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
     return rows
 
 
+def _wall_and_memory(
+    name: str, run: dict, wall_target: float, memory_target: float, judge: bool, note: str
+) -> list[dict]:
+    """The wall-time (s) and peak-memory (bytes) rows of one :func:`large_run` subprocess."""
+    return [
+        bench_row(
+            f"{name}_wall",
+            run["wall_s"],
+            "s",
+            wall_target,
+            run["wall_s"] < wall_target if judge else None,
+            note,
+        ),
+        bench_row(
+            f"{name}_peak_memory",
+            run["peak_bytes"],
+            "bytes",
+            memory_target,
+            run["peak_bytes"] < memory_target if judge else None,
+            "peak resident set of the subprocess (its VmHWM)",
+        ),
+    ]
+
+
 def _factory_rows(quick: bool) -> list[dict]:
     """(d) and (e); ``quick``: 30 and 300 PPs over 50 steps, targets not judged."""
     rows = []
@@ -331,24 +358,9 @@ def _factory_rows(quick: bool) -> list[dict]:
         f"{big['pps']} PPs, {big['routes']} routes, {big['fleet']} vehicles, {steps} steps, "
         f"{big['trips']:,} trips, utilisation {big['utilisation']:.2f}"
     )
-    rows.append(
-        bench_row(
-            "large_factory_wall",
-            big["wall_s"],
-            "s",
-            LARGE_WALL_TARGET_S,
-            big["wall_s"] < LARGE_WALL_TARGET_S if judge else None,
-            note,
-        )
-    )
-    rows.append(
-        bench_row(
-            "large_factory_peak_memory",
-            big["peak_bytes"],
-            "bytes",
-            LARGE_MEMORY_TARGET_B,
-            big["peak_bytes"] < LARGE_MEMORY_TARGET_B if judge else None,
-            "peak resident set of the subprocess (ru_maxrss)",
+    rows.extend(
+        _wall_and_memory(
+            "large_factory", big, LARGE_WALL_TARGET_S, LARGE_MEMORY_TARGET_B, judge, note
         )
     )
     small_cost = big["wall_s"] / max(big["trips"], 1)
@@ -359,24 +371,14 @@ def _factory_rows(quick: bool) -> list[dict]:
             f"steps, dispatch {dispatch}: {run['trips']:,} trips, {run['des_events']:,} SimPy "
             f"events, utilisation {run['utilisation']:.2f}"
         )
-        rows.append(
-            bench_row(
-                f"factory_{dispatch}_wall",
-                run["wall_s"],
-                "s",
+        rows.extend(
+            _wall_and_memory(
+                f"factory_{dispatch}",
+                run,
                 FACTORY_WALL_TARGET_S,
-                run["wall_s"] < FACTORY_WALL_TARGET_S if judge else None,
-                note,
-            )
-        )
-        rows.append(
-            bench_row(
-                f"factory_{dispatch}_peak_memory",
-                run["peak_bytes"],
-                "bytes",
                 FACTORY_MEMORY_TARGET_B,
-                run["peak_bytes"] < FACTORY_MEMORY_TARGET_B if judge else None,
-                "peak resident set of the subprocess (ru_maxrss)",
+                judge,
+                note,
             )
         )
         cost = run["wall_s"] / max(run["trips"], 1)
