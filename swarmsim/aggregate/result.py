@@ -79,14 +79,11 @@ class AggregateResult:
 
     def mass_balance_error(self) -> np.ndarray:
         """``(R, T+1)``: buffers + in transit - (initial + flows + disturbances)."""
-        sc = self.scenario
-        t = np.arange(self.steps + 1)
-        expected = sc.factory.x0.sum() + sc.flow_vector().sum() * t
-        for step, amounts in sc.disturbance_table().items():
-            expected = expected + np.where(t >= step, amounts.sum(), 0.0)
-        # einsum: NumPy's sum over so short an axis costs a call per step and replicate
-        total = np.einsum("rtb->rt", self.levels) + self.in_transit
-        return total - expected[None, :]
+        # the metrics' one definition (their sums, so a run's metrics agree with this bitwise)
+        from swarmsim.metrics import balance_error, scenario_expected_total
+
+        expected = scenario_expected_total(self.scenario, self.steps)
+        return balance_error(self.levels, self.in_transit, expected)
 
     def trajectories(self) -> pd.DataFrame:
         """Tidy frame: ``replicate, step, pp, buffer, level``."""

@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 
 from swarmsim.estimates import mean_ci, time_to_event
+from swarmsim.metrics import MetricSpec
 from swarmsim.scenario.model import Scenario
 
 __all__ = ["ensemble_row", "replicate_metrics"]
@@ -16,26 +17,23 @@ __all__ = ["ensemble_row", "replicate_metrics"]
 def replicate_metrics(
     scenario: Scenario, levels: np.ndarray, balance_error: np.ndarray, first: int
 ) -> pd.DataFrame:
-    """One row per replicate: the metrics of ``swarmsim.analysis.metrics.run_metrics``
-    (spread, distance to consensus, fluctuation, settling, negative steps, recovery after each
+    """One row per replicate: the metrics of :func:`swarmsim.metrics.run_metrics` (spread,
+    distance to consensus, fluctuation, settling, negative steps, recovery after each
     disturbance; units of material or steps) and ``mass_balance_error`` (largest
     ``|buffers + in transit - expected|``, units of material).
 
-    ``levels`` ``(R, T+1, 2N)`` and ``balance_error`` ``(R, T+1)`` of the replicates
-    ``first .. first + R - 1``; the ``replicate`` column holds those ensemble indices.
+    ``levels`` ``(R, T+1, 2N)`` and ``balance_error`` ``(R, T+1)`` (signed, e.g.
+    ``AggregateResult.mass_balance_error()`` or a vehicle run's ledger error) of the replicates
+    ``first .. first + R - 1``; the ``replicate`` column holds those ensemble indices. A
+    streaming run that holds blocks of levels and transit instead computes the same table with
+    :class:`swarmsim.metrics.MetricSpec` (``for_scenario``, ``compute`` per block, ``frame``).
     """
-    from swarmsim.analysis import metrics as mt
-
-    cons = mt.consensus_value(
-        scenario.factory.x0,
-        levels.shape[1] - 1,
-        scenario.flow_vector(),
-        scenario.disturbance_table(),
-    )
-    ds = sorted({d.step for d in scenario.disturbances})
-    frame = mt.run_metrics(levels, disturbance_steps=ds, consensus=cons)
-    frame["replicate"] = np.arange(first, first + levels.shape[0])
-    frame["mass_balance_error"] = np.abs(balance_error).max(axis=1)
+    lv = np.asarray(levels, dtype=float)
+    spec = MetricSpec.for_scenario(scenario, lv.shape[1] - 1, mass_balance=False)
+    values = spec.empty(lv.shape[0])
+    spec.compute(lv, None, values)
+    frame = spec.frame(values, first)
+    frame["mass_balance_error"] = np.abs(np.asarray(balance_error, dtype=float)).max(axis=1)
     return frame
 
 

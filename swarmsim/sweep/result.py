@@ -55,7 +55,7 @@ class PointResult:
 
     def levels(self) -> np.ndarray:
         """``(R, T+1, 2N)`` stock levels (full-trajectory sweeps)."""
-        from swarmsim.analysis.metrics import levels_from_frame
+        from swarmsim.metrics import levels_from_frame
 
         return levels_from_frame(self.trajectories())
 
