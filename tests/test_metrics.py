@@ -333,3 +333,29 @@ def test_the_block_computation_releases_the_gil():
     """nogil is what lets streaming callbacks on several threads compute at once."""
     for fn in (mk.block_metrics, mk.spread_rows, mk.balance_rows):
         assert fn.targetoptions.get("nogil") is True
+
+
+def test_metrics_of_a_streamed_run_equal_those_of_the_whole_run():
+    """The streaming path (stream_aggregate's batches on two threads, MetricSpec.compute in the
+    callback into the batch's rows) gives replicate_metrics' table bit for bit."""
+    from swarmsim.aggregate import stream_aggregate
+
+    sc = load_scenario("paper/case-2-2")
+    first, count = 30, 150
+    spec = m.MetricSpec.for_scenario(sc, sc.steps)
+    out = spec.empty(count)
+    out[:] = np.nan
+    seen = []
+
+    def on_batch(a: int, levels: np.ndarray, transit: np.ndarray) -> None:
+        seen.append(a)
+        spec.compute(levels, transit, out[a - first : a - first + levels.shape[0]])
+
+    stream_aggregate(sc, count, 9, first_replicate=first, on_batch=on_batch, threads=2)
+    assert sorted(seen) == [30, 94, 158]
+    res = simulate_aggregate(sc, count, 9, detail=(), first_replicate=first)
+    whole = replicate_metrics(sc, res.levels, res.mass_balance_error(), first)
+    streamed = spec.frame(out, first)
+    assert streamed.attrs == whole.attrs and list(streamed.columns) == list(whole.columns)
+    for col in whole.columns:
+        np.testing.assert_array_equal(streamed[col], whole[col], err_msg=col)
