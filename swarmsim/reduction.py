@@ -1,31 +1,37 @@
 """Streaming statistics of stock levels over replicates: exact mean and standard deviation,
-approximate quantiles with a stated rank error, computed chunk by chunk in bounded memory.
+quantiles within a stated relative error, computed block by block in bounded memory.
 
-Each chunk of replicates gives a :class:`LevelStats` per (step, buffer) cell: the count, the
-mean, the sum of squared deviations ``M2`` (two passes over the chunk) and a quantile summary.
-Chunks are merged pairwise in a fixed tree over their order (a binary counter, as in
-mergesort), never in the order they happen to arrive, so the merged figures are the same bits
-on any executor. Means and ``M2`` merge with the pairwise update of Chan, Golub and LeVeque
-(1979): ``d = mean_b - mean_a``, ``mean = mean_a + d n_b / n``,
-``M2 = M2_a + M2_b + d^2 n_a n_b / n``, which is stable where the textbook sum of squares is
-not. Different chunk sizes change the result only by rounding (about 1e-16 relative).
+Replicates are reduced in blocks of :data:`BLOCK` consecutive replicates (the batches of the
+step loop). Each block gives, per (step, buffer) cell, its count, mean and sum of squared
+deviations ``M2`` (two passes over the block), and adds its values to a quantile sketch.
 
-Quantiles come from a summary of at most :data:`SUMMARY_POINTS` values per cell, each standing
-for an equal share of the replicates. A chunk of at most that many replicates is summarized
-exactly (all its values); merging two summaries keeps all values while they fit and otherwise
-re-picks evenly spaced ranks (a linear two-way merge per cell, compiled), which moves any
-value's rank by at most one share. The bound on
-the error is carried along (``rank_error``: the fraction of replicates by which a reported
-quantile's rank can be off; e.g. 0.004 means the reported q50 lies between the true 49.6% and
-50.4% quantiles). With all values kept it is 0 and the quantiles are ``numpy.quantile``'s.
+Means and ``M2`` of the blocks are merged in one fixed tree over the blocks' order (a binary
+counter, as in mergesort), never in the order they happen to be computed, with the pairwise
+update of Chan, Golub and LeVeque (1979): ``d = mean_b - mean_a``, ``mean = mean_a + d n_b /
+n``, ``M2 = M2_a + M2_b + d^2 n_a n_b / n``, stable where the textbook sum of squares is not.
+The tree depends only on the number of blocks, so the figures are the same bits on any
+executor, thread count, order of completion, and for any chunking of the replicates into
+multiples of :data:`BLOCK` (other chunkings cut blocks short: a rounding-level difference).
+
+Quantiles come from a log-bucket histogram per cell (:class:`QuantileSketch`, in the manner
+of DDSketch and HDR histograms): a value's bucket is its float64 sign, exponent and top
+:data:`MANTISSA_BITS` mantissa bits, so each bucket spans at most ``2^-7`` of its values'
+magnitude (the values below the smallest normal float, 2^-1022, share one bucket around 0).
+Counts are integers and merging two sketches adds them, so any order and any chunking gives
+the same bits. The exact minimum and maximum are kept too. A quantile is ``numpy.quantile``'s
+linear rule applied to the buckets' midpoints (clipped to the minimum and maximum) instead of
+the values, which bounds the error (:data:`RELATIVE_ERROR`): with ``x_k <= x_(k+1)`` the two
+order statistics that ``numpy.quantile`` interpolates,
+``|reported - numpy| <= 2^-8 max(|x_k|, |x_(k+1)|) + 2^-1022`` (and a few ulps of rounding).
+The smallest and largest value are reported exactly, so are cells where every value is equal.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Iterable
+import threading
+from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -33,71 +39,531 @@ import pandas as pd
 from numba import njit
 
 __all__ = [
+    "ABSOLUTE_FLOOR",
+    "BLOCK",
+    "MANTISSA_BITS",
     "QUANTILES",
-    "SUMMARY_POINTS",
+    "RELATIVE_ERROR",
+    "BlockReducer",
+    "ChunkStats",
     "LevelStats",
+    "QuantileSketch",
     "StatsAccumulator",
     "merge_stats",
+    "reduce_levels",
     "stats_frame",
 ]
 
 #: Quantiles written to stats.parquet (columns q05, q50, q95).
 QUANTILES = (0.05, 0.5, 0.95)
-#: Values kept per (step, buffer) cell in a quantile summary. Memory per summary is
-#: ``SUMMARY_POINTS x (T+1) x 2N`` float64 (29 MB for the paper's cycle, T = 300); the error
-#: bound grows by ``1 / SUMMARY_POINTS`` per level of the merge tree that compresses.
-SUMMARY_POINTS = 1000
+#: Replicates per block: the step loop's batch. Mean and M2 are computed per block and merged
+#: in a tree over blocks; chunkings into multiples of BLOCK give the same tree.
+BLOCK = 64
+#: Mantissa bits kept in a quantile bucket: 2^7 buckets per octave of magnitude.
+MANTISSA_BITS = 7
+#: Bound on a reported quantile's error relative to the larger magnitude of the two order
+#: statistics numpy.quantile interpolates: half a bucket's relative width, 2^-8 (0.39%).
+RELATIVE_ERROR = 2.0 ** -(MANTISSA_BITS + 1)
+#: Absolute part of the bound: values of magnitude below the smallest normal float64 share
+#: one bucket (beside the relative error, this is unobservable in levels of material).
+ABSOLUTE_FLOOR = 2.0**-1022
+
+_SHIFT = 52 - MANTISSA_BITS  # float bits dropped to get a bucket key
+_SUB = 1 << MANTISSA_BITS  # buckets per octave (one row of the count pool)
+_MASK = _SUB - 1
+_ABS = np.int64(0x7FFFFFFFFFFFFFFF)
 
 
-#: Cells per thread below which the sort and the merge stay on one thread.
-MIN_CELLS_PER_THREAD = 256
+def error_statement() -> dict:
+    """The quantiles' error bound as written to summary.json (``quantile_error``)."""
+    return {
+        "relative": RELATIVE_ERROR,
+        "absolute": ABSOLUTE_FLOOR,
+        "bound": "|q - numpy.quantile| <= relative * max(|x_k|, |x_k+1|) + absolute, where "
+        "x_k, x_k+1 are the order statistics numpy.quantile's linear rule interpolates; "
+        "minimum, maximum and constant cells exact; mean and std exact",
+    }
 
 
-def _over_rows(fn: Callable[[int, int], None], rows: int) -> None:
-    """``fn(a, b)`` over consecutive ranges of ``rows`` rows, one per thread (numba's thread
-    count, as the step loop uses): the sort and the merge of each cell are independent and
-    release the GIL, and the result does not depend on the split."""
-    threads = max(1, min(numba.get_num_threads(), rows // MIN_CELLS_PER_THREAD))
+# ---------------------------------------------------------------------------------------------
+# compiled kernels (nogil: called from several threads at once, each on its own arrays)
+
+
+@njit(cache=True, nogil=True)
+def _block_pass(x, mean, m2, lo, hi, nans, stage, fill, klo, khi):  # pragma: no cover
+    """One block ``x`` ``(b, cells)`` float64: per cell its mean and sum of squared
+    deviations (two passes), into ``lo``, ``hi``, ``nans`` the running minimum, maximum and
+    count of NaNs, into ``stage[fill:fill + b]`` the int32 bucket keys of its values and into
+    ``klo``, ``khi`` their running least and greatest key. Row by row: the inner loops run
+    over contiguous memory and vectorize (a block of the paper's cycle, 1.8 MB, stays in
+    cache between the passes)."""
+    b, cells = x.shape
+    bits = x.view(np.int64)
+    for c in range(cells):
+        mean[c] = 0.0
+        m2[c] = 0.0
+    for r in range(b):
+        for c in range(cells):
+            v = x[r, c]
+            mean[c] += v
+            lo[c] = min(lo[c], v)
+            hi[c] = max(hi[c], v)
+            u = bits[r, c]
+            # monotone in the value (-0.0 just below +0.0): u if u >= 0, else -|u| - 1;
+            # a NaN lands above +inf's octave (its cell's quantiles are NaN anyway)
+            key = (u ^ ((u >> 63) & 0x7FFFFFFFFFFFFFFF)) >> _SHIFT
+            stage[fill + r, c] = key
+            klo[c] = min(klo[c], key)
+            khi[c] = max(khi[c], key)
+            nans[c] += (u & 0x7FFFFFFFFFFFFFFF) > 0x7FF0000000000000
+    for c in range(cells):
+        mean[c] /= b
+    for r in range(b):
+        for c in range(cells):
+            d = x[r, c] - mean[c]
+            m2[c] += d * d
+
+
+@njit(cache=True, nogil=True)
+def _find_or_add(c, octave, keys, slots, used, state, rows):  # pragma: no cover - compiled
+    """Pool row of cell ``c``'s ``octave`` (a new one if absent); -1 when out of room."""
+    for i in range(used[c]):
+        if keys[c, i] == octave:
+            return np.int64(slots[c, i])
+    i = used[c]
+    if i == keys.shape[1] or state[0] == rows:
+        return np.int64(-1)
+    row = state[0]
+    state[0] += 1
+    keys[c, i] = octave
+    slots[c, i] = row
+    used[c] = i + 1
+    return row
+
+
+@njit(cache=True, nogil=True)
+def _sketch_count(stage, fill, klo, khi, c0, keys, slots, used, pool, state):  # pragma: no cover
+    """Count the bucket keys ``stage[:fill, c]`` of cells ``c = c0, c0 + 1, ...`` into the
+    sketch (``klo[c]``, ``khi[c]``: their least and greatest). Returns -1 when done, or the
+    cell that found no room for a new octave (nothing of it counted yet: grow, call again).
+
+    A cell whose keys span at most two octaves (the usual case) is counted without a lookup
+    per value: its two rows are found first, and each value picks one without a branch
+    (values alternate between neighbouring octaves at random, which a branch would
+    mispredict about half the time)."""
+    cells = stage.shape[1]
+    rows = pool.shape[0]
+    for c in range(c0, cells):
+        o_lo = np.int64(klo[c]) >> MANTISSA_BITS
+        o_hi = np.int64(khi[c]) >> MANTISSA_BITS
+        if o_hi - o_lo <= 1:
+            r_lo = _find_or_add(c, o_lo, keys, slots, used, state, rows)
+            if r_lo < 0:
+                return c
+            r_hi = _find_or_add(c, o_hi, keys, slots, used, state, rows)
+            if r_hi < 0:
+                return c
+            for j in range(fill):
+                key = np.int64(stage[j, c])
+                row = r_lo if (key >> MANTISSA_BITS) == o_lo else r_hi
+                pool[row, key & _MASK] += 1
+            continue
+        for j in range(fill):  # first every octave's row, so that a cell is counted whole
+            octave = np.int64(stage[j, c]) >> MANTISSA_BITS
+            if _find_or_add(c, octave, keys, slots, used, state, rows) < 0:
+                return c
+        last = np.int64(-(1 << 62))
+        row = np.int64(0)
+        for j in range(fill):
+            key = np.int64(stage[j, c])
+            octave = key >> MANTISSA_BITS
+            if octave != last:
+                row = _find_or_add(c, octave, keys, slots, used, state, rows)
+                last = octave
+            pool[row, key & _MASK] += 1
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _sketch_merge(keys, slots, used, pool, state, okeys, oslots, oused, opool):  # pragma: no cover
+    """Add the other sketch's counts into this one (capacity made sufficient beforehand)."""
+    cells = keys.shape[0]
+    for c in range(cells):
+        for j in range(oused[c]):
+            octave = okeys[c, j]
+            row = -1
+            for i in range(used[c]):
+                if keys[c, i] == octave:
+                    row = slots[c, i]
+                    break
+            if row < 0:
+                row = state[0]
+                state[0] += 1
+                keys[c, used[c]] = octave
+                slots[c, used[c]] = row
+                used[c] += 1
+            src = oslots[c, j]
+            for s in range(pool.shape[1]):
+                pool[row, s] += opool[src, s]
+
+
+@njit(cache=True, nogil=True)
+def _sketch_ranks(keys, slots, used, pool, ranks, out):  # pragma: no cover - compiled
+    """``out[c, j]``: the bucket key holding the value of 0-based rank ``ranks[c, j]`` (ranks
+    sorted ascending per cell) among cell ``c``'s counted values."""
+    cells = keys.shape[0]
+    nr = ranks.shape[1]
+    order = np.empty(keys.shape[1], np.int64)
+    for c in range(cells):
+        k = used[c]
+        for i in range(k):  # insertion sort of the cell's octaves
+            order[i] = i
+            j = i
+            while j > 0 and keys[c, order[j - 1]] > keys[c, order[j]]:
+                order[j - 1], order[j] = order[j], order[j - 1]
+                j -= 1
+        j = 0
+        cum = 0
+        for i in range(k):
+            row = slots[c, order[i]]
+            base = keys[c, order[i]] << MANTISSA_BITS
+            for s in range(pool.shape[1]):
+                cum += pool[row, s]
+                while j < nr and ranks[c, j] < cum:
+                    out[c, j] = base + s
+                    j += 1
+            if j == nr:
+                break
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _to_float(full: np.ndarray) -> np.ndarray:
+    """Inverse of the monotone key: float64 values of full keys."""
+    full = np.asarray(full, dtype=np.int64)
+    return (full ^ ((full >> 63) & _ABS)).view(np.float64)
+
+
+def _to_key(values: np.ndarray) -> np.ndarray:
+    """Monotone int64 keys of float64 values (``-0.0`` just below ``+0.0``)."""
+    u = np.ascontiguousarray(values, dtype=np.float64).view(np.int64)
+    return u ^ ((u >> 63) & _ABS)
+
+
+@dataclass
+class QuantileSketch:
+    """Log-bucket histogram of the values of each of ``cells`` cells (see the module doc).
+
+    Per cell a short list of octaves (``keys``: bucket key >> MANTISSA_BITS, each with a
+    ``slots`` row of ``pool``, 2^MANTISSA_BITS integer counts), the exact minimum and maximum
+    (``lo``, ``hi``) and the count of NaNs (``nans``). Not thread-safe: one sketch per thread,
+    merged afterwards (integer adds, minimum, maximum: so in any order, the same content).
+    """
+
+    cells: int
+    keys: np.ndarray = field(repr=False, default=None)
+    slots: np.ndarray = field(repr=False, default=None)
+    used: np.ndarray = field(repr=False, default=None)
+    pool: np.ndarray = field(repr=False, default=None)
+    state: np.ndarray = field(repr=False, default=None)
+    lo: np.ndarray = field(repr=False, default=None)
+    hi: np.ndarray = field(repr=False, default=None)
+    nans: np.ndarray = field(repr=False, default=None)
+
+    def __post_init__(self) -> None:
+        if self.keys is None:
+            c = self.cells
+            self.keys = np.zeros((c, 4), np.int64)
+            self.slots = np.zeros((c, 4), np.int32)
+            self.used = np.zeros(c, np.int32)
+            self.pool = np.zeros((2 * c, _SUB), np.int32)
+            self.state = np.zeros(1, np.int64)
+            self.lo = np.full(c, np.inf)
+            self.hi = np.full(c, -np.inf)
+            self.nans = np.zeros(c, np.int64)
+
+    def _reserve(self, octaves: int, rows: int) -> None:
+        """Room for ``octaves`` octaves per cell and ``rows`` pool rows in all."""
+        if octaves > self.keys.shape[1]:
+            k = max(octaves, 2 * self.keys.shape[1])
+            keys = np.zeros((self.cells, k), np.int64)
+            slots = np.zeros((self.cells, k), np.int32)
+            keys[:, : self.keys.shape[1]] = self.keys
+            slots[:, : self.slots.shape[1]] = self.slots
+            self.keys, self.slots = keys, slots
+        if rows > self.pool.shape[0]:
+            pool = np.zeros((max(rows, 2 * self.pool.shape[0]), _SUB), np.int32)
+            pool[: self.pool.shape[0]] = self.pool
+            self.pool = pool
+
+    def count(self, stage: np.ndarray, fill: int, klo: np.ndarray, khi: np.ndarray) -> None:
+        """Count the bucket keys ``stage[:fill]`` (``(>= fill, cells)`` int32, as
+        :func:`_block_pass` writes them, with their least and greatest per cell ``klo``,
+        ``khi``) into the buckets."""
+        if fill == 0:
+            return
+        c = 0
+        while True:
+            c = _sketch_count(
+                stage, fill, klo, khi, c, self.keys, self.slots, self.used, self.pool,
+                self.state,
+            )  # fmt: skip
+            if c < 0:
+                return
+            if self.used[c] == self.keys.shape[1]:
+                self._reserve(self.keys.shape[1] + 1, 0)
+            else:
+                self._reserve(0, self.pool.shape[0] + 1)
+
+    def add(self, block: np.ndarray) -> None:
+        """Count the values of ``block`` (any float array of ``b x cells`` values), with
+        their minimum, maximum and NaNs."""
+        x = np.ascontiguousarray(block, dtype=np.float64).reshape(-1, self.cells)
+        stage = np.empty((x.shape[0], self.cells), np.int32)
+        klo, khi = _key_range(self.cells)
+        mean = np.empty(self.cells)
+        m2 = np.empty(self.cells)
+        _block_pass(x, mean, m2, self.lo, self.hi, self.nans, stage, 0, klo, khi)
+        self.count(stage, x.shape[0], klo, khi)
+
+    def merge(self, other: QuantileSketch) -> QuantileSketch:
+        """Add ``other``'s counts into this sketch (in place; returns self)."""
+        if other.cells != self.cells:
+            raise ValueError(f"sketches of {self.cells} and {other.cells} cells cannot merge")
+        self._reserve(
+            int((self.used + other.used).max(initial=0)),
+            int(self.state[0] + other.state[0]),
+        )
+        _sketch_merge(
+            self.keys, self.slots, self.used, self.pool, self.state,
+            other.keys, other.slots, other.used, other.pool,
+        )  # fmt: skip
+        np.minimum(self.lo, other.lo, out=self.lo)
+        np.maximum(self.hi, other.hi, out=self.hi)
+        self.nans += other.nans
+        return self
+
+    def compact(self) -> QuantileSketch:
+        """A copy without the spare capacity (to send to another process)."""
+        k = max(1, int(self.used.max(initial=0)))
+        return QuantileSketch(
+            self.cells,
+            self.keys[:, :k].copy(),
+            self.slots[:, :k].copy(),
+            self.used.copy(),
+            self.pool[: max(1, int(self.state[0]))].copy(),
+            self.state.copy(),
+            self.lo.copy(),
+            self.hi.copy(),
+            self.nans.copy(),
+        )
+
+    def counts(self) -> np.ndarray:
+        """Values counted per cell (NaN excluded)."""
+        per_row = self.pool[: int(self.state[0])].sum(axis=1, dtype=np.int64)
+        mask = np.arange(self.keys.shape[1])[None, :] < self.used[:, None]
+        out = np.zeros(self.cells, np.int64)
+        np.add.at(out, np.nonzero(mask)[0], per_row[self.slots[mask]])
+        return out
+
+    def canonical(self) -> dict[str, np.ndarray]:
+        """The sketch's content independent of its layout: per cell, sorted bucket keys and
+        their counts (flattened, with the cell of each), minimum, maximum (``-0.0`` as
+        ``+0.0``) and NaN counts. Sketches of the same values give equal arrays, whatever
+        order and chunking filled them."""
+        mask = np.arange(self.keys.shape[1])[None, :] < self.used[:, None]
+        cell = np.repeat(np.nonzero(mask)[0], _SUB)
+        bucket = ((self.keys[mask][:, None] << MANTISSA_BITS) + np.arange(_SUB)).ravel()
+        count = self.pool[self.slots[mask]].ravel()
+        keep = count > 0
+        cell, bucket, count = cell[keep], bucket[keep], count[keep]
+        order = np.lexsort((bucket, cell))
+        return {
+            "cell": cell[order],
+            "bucket": bucket[order],
+            "count": count[order].astype(np.int64),
+            "lo": self.lo + 0.0,
+            "hi": self.hi + 0.0,
+            "nans": self.nans.copy(),
+        }
+
+    def quantiles(self, qs: Iterable[float] = QUANTILES) -> np.ndarray:
+        """``(len(qs), cells)``: per cell the ``q`` quantiles (numpy.quantile's linear rule
+        on bucket midpoints clipped to the minimum and maximum; bound in the module doc).
+        NaN where a cell holds a NaN or no value, as numpy.quantile."""
+        qs = np.asarray(list(qs), dtype=np.float64)
+        nq = qs.size
+        n = self.counts()
+        nn = np.maximum(n, 1).astype(np.float64)[None, :]
+        h = nn * qs[:, None] + (1.0 - qs[:, None]) - 1.0  # numpy's virtual index
+        below = np.floor(h)
+        top = h >= nn - 1
+        k0 = np.where(top, nn - 1, np.maximum(below, 0)).astype(np.int64)
+        k1 = np.where(top, nn - 1, np.where(h < 0, 0, below + 1)).astype(np.int64)
+        t = h - below
+        ranks = np.concatenate([k0, k1]).T  # (cells, 2 nq)
+        order = np.argsort(ranks, axis=1, kind="stable")
+        found = np.zeros_like(ranks)
+        sorted_ranks = np.ascontiguousarray(np.take_along_axis(ranks, order, axis=1))
+        _sketch_ranks(self.keys, self.slots, self.used, self.pool, sorted_ranks, found)
+        buckets = np.empty_like(found)
+        np.put_along_axis(buckets, order, found, axis=1)
+        buckets, ranks = buckets.T, ranks.T  # (2 nq, cells)
+        lo_val, hi_val = self.lo + 0.0, self.hi + 0.0  # -0.0 as +0.0: the same bits always
+        with np.errstate(invalid="ignore", over="ignore"):
+            start = _to_float(np.maximum(buckets << _SHIFT, _to_key(lo_val)[None, :]))
+            end = _to_float(np.minimum(((buckets + 1) << _SHIFT) - 1, _to_key(hi_val)[None, :]))
+            mid = np.where(start == end, start, 0.5 * start + 0.5 * end)
+            mid = np.where(ranks == 0, lo_val[None, :], mid)
+            mid = np.where(ranks == n[None, :] - 1, hi_val[None, :], mid)
+            a, b = mid[:nq], mid[nq:]
+            diff = b - a
+            out = np.where(t >= 0.5, b - diff * (1 - t), a + diff * t)  # numpy's _lerp
+            out = np.where(a == b, a, out)
+        out[:, (n == 0) | (self.nans > 0)] = np.nan
+        return out
+
+
+@dataclass
+class ChunkStats:
+    """What a chunk of consecutive replicates contributes: per block (in replicate order) its
+    count, mean and M2 per cell, and the chunk's quantile sketch.
+
+    ``counts`` ``(blocks,)``, ``means`` and ``m2s`` ``(blocks, cells)``; ``shape`` the cell
+    grid ``(T+1, 2N)``.
+    """
+
+    shape: tuple[int, int]
+    counts: np.ndarray
+    means: np.ndarray
+    m2s: np.ndarray
+    sketch: QuantileSketch
+
+
+#: Replicates whose bucket keys a thread gathers before counting them into its sketch:
+#: counting many values of a cell at once keeps its rows of counts in cache (per thread
+#: STAGE x cells int32, 7 MB for the paper's cycle).
+STAGE = 512
+
+
+def _key_range(cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """Empty running least and greatest bucket keys per cell."""
+    return np.full(cells, 2**31 - 1, np.int32), np.full(cells, -(2**31), np.int32)
+
+
+class _ThreadState:
+    """One thread's sketch, with its staging buffer of bucket keys."""
+
+    def __init__(self, cells: int) -> None:
+        self.sketch = QuantileSketch(cells)
+        self.stage = np.empty((STAGE, cells), np.int32)
+        self.klo, self.khi = _key_range(cells)
+        self.fill = 0
+
+    def flush(self) -> None:
+        self.sketch.count(self.stage, self.fill, self.klo, self.khi)
+        self.klo, self.khi = _key_range(self.stage.shape[1])
+        self.fill = 0
+
+
+class BlockReducer:
+    """Reduces the blocks ``0 .. blocks-1`` of a chunk, given in any order and from several
+    threads at once (the step loop's ``on_batch`` callbacks): each block's mean and M2 go to
+    its own slot, its values to the calling thread's sketch."""
+
+    def __init__(self, shape: tuple[int, int], blocks: int) -> None:
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.cells = self.shape[0] * self.shape[1]
+        self.counts = np.zeros(blocks, np.int64)
+        self.means = np.empty((blocks, self.cells))
+        self.m2s = np.empty((blocks, self.cells))
+        self._local = threading.local()
+        self._states: list[_ThreadState] = []
+        self._lock = threading.Lock()
+
+    def _state(self) -> _ThreadState:
+        st = getattr(self._local, "state", None)
+        if st is None:
+            st = _ThreadState(self.cells)
+            self._local.state = st
+            with self._lock:
+                self._states.append(st)
+        return st
+
+    def add(self, index: int, levels: np.ndarray) -> None:
+        """Blocks ``index, index + 1, ...``: ``levels`` ``(b, T+1, 2N)`` float64 of their
+        replicates, :data:`BLOCK` per block (the last one may be shorter)."""
+        x = np.ascontiguousarray(levels, dtype=np.float64).reshape(levels.shape[0], -1)
+        if x.shape[1] != self.cells:
+            raise ValueError(f"block of shape {levels.shape}: cells must be {self.shape}")
+        st = self._state()
+        sk = st.sketch
+        for k, a in enumerate(range(0, x.shape[0], BLOCK)):
+            part = x[a : a + BLOCK]
+            if st.fill + part.shape[0] > STAGE:
+                st.flush()
+            i = index + k
+            _block_pass(
+                part, self.means[i], self.m2s[i], sk.lo, sk.hi, sk.nans, st.stage, st.fill,
+                st.klo, st.khi,
+            )  # fmt: skip
+            st.fill += part.shape[0]
+            self.counts[i] = part.shape[0]
+
+    def result(self) -> ChunkStats:
+        """The chunk's statistics (once every block was added and its threads are done)."""
+        if not self.counts.all():
+            raise ValueError(f"blocks {np.flatnonzero(self.counts == 0)[:5].tolist()} missing")
+        states = self._states or [_ThreadState(self.cells)]
+        for st in states:
+            st.flush()
+        total = states[0].sketch
+        for st in states[1:]:
+            total.merge(st.sketch)
+        return ChunkStats(self.shape, self.counts, self.means, self.m2s, total.compact())
+
+
+#: Replicates per call when a chunk already in memory is reduced (several blocks at once).
+SLAB = 4 * BLOCK
+
+
+def reduce_levels(levels: np.ndarray, threads: int | None = None) -> ChunkStats:
+    """:class:`ChunkStats` of ``levels`` ``(R, T+1, 2N)``, blocks of :data:`BLOCK` replicates
+    from the first, on ``threads`` threads (default numba's thread count)."""
+    x = np.asarray(levels, dtype=np.float64)
+    if x.ndim != 3 or x.shape[0] < 1:
+        raise ValueError(f"levels of shape {x.shape}: (R >= 1, T+1, 2N) expected")
+    red = BlockReducer(x.shape[1:], -(-x.shape[0] // BLOCK))
+    slabs = range(0, x.shape[0], SLAB)
+    threads = max(1, min(threads or numba.get_num_threads(), len(slabs)))
+
+    def work(k: int) -> None:
+        for a in slabs[k::threads]:
+            red.add(a // BLOCK, x[a : a + SLAB])
+
     if threads == 1:
-        fn(0, rows)
-        return
-    bounds = np.linspace(0, rows, threads + 1).astype(int)
-    with ThreadPoolExecutor(threads) as pool:
-        list(pool.map(fn, bounds[:-1], bounds[1:]))
+        work(0)
+    else:
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(work, range(threads)))
+    return red.result()
 
 
 @dataclass
 class LevelStats:
-    """Statistics of ``n`` replicates per cell of ``(T+1, 2N)``.
-
-    ``mean``, ``m2``: ``(T+1, 2N)``; ``summary``: ``(T+1, 2N, K)`` sorted along the last axis
-    (cell-major, so that sorting and merging run over contiguous memory), each value standing
-    for ``n / K`` replicates; ``error``: bound on the rank error of quantiles
-    taken from ``summary``, in replicates.
-    """
+    """Statistics of ``n`` replicates per cell of ``shape`` ``(T+1, 2N)``: ``mean``, ``m2``
+    (sum of squared deviations) and the quantile ``sketch``."""
 
     n: int
     mean: np.ndarray
     m2: np.ndarray
-    summary: np.ndarray
-    error: float = 0.0
+    sketch: QuantileSketch
 
     @classmethod
-    def from_levels(cls, levels: np.ndarray, points: int = SUMMARY_POINTS) -> LevelStats:
+    def from_levels(cls, levels: np.ndarray) -> LevelStats:
         """Statistics of the replicates of ``levels`` ``(R, T+1, 2N)``."""
-        x = np.asarray(levels, dtype=np.float64)
-        n = x.shape[0]
-        mean = x.mean(axis=0)
-        dev = x - mean
-        m2 = np.square(dev, out=dev).sum(axis=0)  # in place: one temporary, not two
-        # cell-major copy (contiguous rows), then each thread sorts its share of the cells
-        ordered = np.ascontiguousarray(np.moveaxis(x, 0, -1))
-        rows = ordered.reshape(-1, n)
-        _over_rows(lambda a, b: rows[a:b].sort(axis=-1), rows.shape[0])
-        if n <= points:
-            return cls(n, mean, m2, ordered, 0.0)
-        pick = _even_ranks(np.arange(1, n + 1, dtype=np.float64), n, points)
-        return cls(n, mean, m2, np.ascontiguousarray(ordered[..., pick]), n / points)
+        return merge_stats([reduce_levels(levels)])
 
     @property
     def std(self) -> np.ndarray:
@@ -106,97 +572,61 @@ class LevelStats:
             return np.full_like(self.mean, np.nan)
         return np.sqrt(self.m2 / (self.n - 1))
 
+    def quantiles(self, qs: Iterable[float] = QUANTILES) -> np.ndarray:
+        """``(len(qs), T+1, 2N)`` quantiles (within :data:`RELATIVE_ERROR`, module doc)."""
+        return self.sketch.quantiles(qs).reshape(-1, *self.mean.shape)
+
     def quantile(self, q: float) -> np.ndarray:
-        """The ``q`` quantile per cell (``numpy.quantile``'s linear rule on the summary)."""
-        return np.quantile(self.summary, q, axis=-1)
+        """The ``q`` quantile per cell."""
+        return self.quantiles([q])[0]
 
-    def rank_error(self) -> float:
-        """Bound on the rank error of :meth:`quantile`, as a fraction of the replicates."""
-        return float(self.error / self.n)
-
-    def merge(self, other: LevelStats, points: int = SUMMARY_POINTS) -> LevelStats:
-        """The statistics of both sets of replicates (``self`` first)."""
-        na, nb = self.n, other.n
-        n = na + nb
-        d = other.mean - self.mean
-        mean = self.mean + d * (nb / n)
-        m2 = self.m2 + other.m2 + d * d * (na * nb / n)
-        ka, kb = self.summary.shape[-1], other.summary.shape[-1]
-        cells = self.summary.shape[:-1]
-        sa = self.summary.reshape(-1, ka)
-        sb = other.summary.reshape(-1, kb)
-        error = self.error + other.error
-        if ka + kb <= points and error == 0:  # still every value: exact
-            out = np.empty((sa.shape[0], ka + kb))
-            _merge_rows(sa, sb, 1.0, 1.0, float(ka + kb), ka + kb, out)
-            return LevelStats(n, mean, m2, out.reshape(*cells, ka + kb), 0.0)
-        out = np.empty((sa.shape[0], points))
-        _merge_rows(sa, sb, na / ka, nb / kb, float(n), points, out)
-        return LevelStats(n, mean, m2, out.reshape(*cells, points), error + n / points)
+    def error_statement(self) -> dict:
+        """The quantiles' error bound, as summary.json's ``quantile_error``."""
+        return error_statement()
 
 
-def _merge_rows(a, b, wa, wb, n, points, out) -> None:
-    """:func:`_merge_pick` over the rows, on threads (:func:`_over_rows`)."""
-    _over_rows(lambda i, j: _merge_pick(a[i:j], b[i:j], wa, wb, n, points, out[i:j]), a.shape[0])
-
-
-@njit(cache=True, nogil=True)
-def _merge_pick(a, b, wa, wb, n, points, out):  # pragma: no cover - compiled
-    """Per row, merge the sorted rows ``a[c]`` (each value weighing ``wa`` replicates) and
-    ``b[c]`` (``wb``), and write into ``out[c]`` the values at the ranks
-    ``(t + 0.5) n / points``, ``t = 0 .. points-1``. On ties ``a`` comes first. With
-    ``wa = wb = 1`` and ``points = n`` it is the plain merge of the two rows."""
-    ka = a.shape[1]
-    kb = b.shape[1]
-    scale = points / n
-    for c in range(a.shape[0]):
-        i = 0
-        j = 0
-        t = 0
-        cum = 0.0
-        while t < points:
-            if j >= kb or (i < ka and a[c, i] <= b[c, j]):
-                v = a[c, i]
-                cum += wa
-                i += 1
-            else:
-                v = b[c, j]
-                cum += wb
-                j += 1
-            # targets at or below cum; the last value covers the top ranks (rounding of cum)
-            last = i == ka and j == kb
-            hi = points if last else min(points, math.floor(cum * scale - 0.5) + 1)
-            while t < hi:
-                out[c, t] = v
-                t += 1
-
-
-def _even_ranks(cum: np.ndarray, n: float, points: int) -> np.ndarray:
-    """Indices (into values whose cumulative weights are ``cum``) at ranks ``(i + 0.5) n / K``."""
-    targets = (np.arange(points) + 0.5) * (n / points)
-    return np.minimum(np.searchsorted(cum, targets, side="left"), cum.size - 1)
+def _chan(a: tuple, b: tuple) -> tuple:
+    """Pairwise merge of (n, mean, M2), ``a`` first."""
+    na, ma, sa = a
+    nb, mb, sb = b
+    n = na + nb
+    d = mb - ma
+    return n, ma + d * (nb / n), sa + sb + d * d * (na * nb / n)
 
 
 class StatsAccumulator:
-    """Merges the :class:`LevelStats` of chunks ``0, 1, 2, ...`` as they arrive, in any order,
-    into the same tree (a binary counter over chunk order): memory holds one summary per tree
-    level plus the chunks that arrived ahead of their turn."""
+    """Merges the :class:`ChunkStats` of chunks ``0, 1, 2, ...`` as they arrive, in any order.
 
-    def __init__(self, points: int = SUMMARY_POINTS) -> None:
-        self.points = points
+    Block moments enter one tree over all blocks in replicate order (a binary counter):
+    memory holds one mean/M2 pair per tree level plus the chunks that arrived ahead of their
+    turn. Sketches are added as they arrive (exact integer counts, any order)."""
+
+    def __init__(self) -> None:
         self._next = 0
-        self._ahead: dict[int, LevelStats] = {}
-        self._stack: list[tuple[int, LevelStats]] = []  # (size in chunks, stats)
+        self._ahead: dict[int, ChunkStats] = {}
+        self._stack: list[tuple[int, tuple]] = []  # (blocks, (n, mean, M2))
+        self._sketch: QuantileSketch | None = None
+        self._shape: tuple[int, int] | None = None
 
-    def add(self, index: int, stats: LevelStats) -> None:
+    def add(self, index: int, stats: ChunkStats) -> None:
+        if self._shape is None:
+            self._shape = stats.shape
+        elif stats.shape != self._shape:
+            raise ValueError(f"chunk {index} has cells {stats.shape}, others {self._shape}")
+        if self._sketch is None:
+            self._sketch = QuantileSketch(stats.sketch.cells).merge(stats.sketch)
+        else:
+            self._sketch.merge(stats.sketch)
         self._ahead[index] = stats
         while self._next in self._ahead:
-            item = (1, self._ahead.pop(self._next))
+            chunk = self._ahead.pop(self._next)
             self._next += 1
-            while self._stack and self._stack[-1][0] == item[0]:
-                size, left = self._stack.pop()
-                item = (size + item[0], left.merge(item[1], self.points))
-            self._stack.append(item)
+            for i in range(chunk.counts.size):
+                item = (1, (int(chunk.counts[i]), chunk.means[i], chunk.m2s[i]))
+                while self._stack and self._stack[-1][0] == item[0]:
+                    size, left = self._stack.pop()
+                    item = (size + item[0], _chan(left, item[1]))
+                self._stack.append(item)
 
     def result(self) -> LevelStats:
         if self._ahead or not self._stack:
@@ -205,13 +635,15 @@ class StatsAccumulator:
         items = [s for _, s in self._stack]
         out = items[-1]
         for left in reversed(items[:-1]):
-            out = left.merge(out, self.points)
-        return out
+            out = _chan(left, out)
+        n, mean, m2 = out
+        shape = self._shape
+        return LevelStats(n, mean.reshape(shape), m2.reshape(shape), self._sketch)
 
 
-def merge_stats(chunks: Iterable[LevelStats], points: int = SUMMARY_POINTS) -> LevelStats:
+def merge_stats(chunks: Iterable[ChunkStats]) -> LevelStats:
     """The statistics of chunks given in replicate order (the tree of :class:`StatsAccumulator`)."""
-    acc = StatsAccumulator(points)
+    acc = StatsAccumulator()
     for k, s in enumerate(chunks):
         acc.add(k, s)
     return acc.result()
@@ -233,6 +665,7 @@ def stats_frame(stats: LevelStats) -> pd.DataFrame:
             "std": stats.std.ravel(),
         }
     )
-    for q in QUANTILES:
-        frame[f"q{round(q * 100):02d}"] = stats.quantile(q).ravel()
+    qs = stats.quantiles(QUANTILES)
+    for q, values in zip(QUANTILES, qs, strict=True):
+        frame[f"q{round(q * 100):02d}"] = values.ravel()
     return frame

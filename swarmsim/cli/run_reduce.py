@@ -1,10 +1,12 @@
 """``swarmsim run --reduce``: per-step statistics over replicates instead of trajectories.
 
-The replicates are simulated in chunks of :data:`REDUCE_CHUNK` (``first_replicate``), each
-chunk reduced to :class:`swarmsim.reduction.LevelStats` and its per-replicate metrics, then
-dropped: memory holds one chunk and the merge tree, whatever the number of replicates. The
-results directory holds ``stats.parquet`` (step, pp, buffer, mean, std, q05, q50, q95),
-``metrics.parquet`` (one row per replicate), ``summary.json`` and ``scenario.toml``.
+The replicates are simulated in chunks of :data:`REDUCE_CHUNK` (``first_replicate``); each
+chunk is reduced block by block (:class:`swarmsim.reduction.BlockReducer`: mean and M2 per
+block of 64 replicates, a quantile sketch per thread) and to its per-replicate metrics, then
+dropped: memory holds one chunk, the sketch and the merge tree, whatever the number of
+replicates. The results directory holds ``stats.parquet`` (step, pp, buffer, mean, std, q05,
+q50, q95), ``metrics.parquet`` (one row per replicate), ``summary.json`` and
+``scenario.toml``.
 """
 
 from __future__ import annotations
@@ -22,24 +24,35 @@ from swarmsim.io import write_json, write_parquet, write_text
 
 __all__ = ["REDUCE_CHUNK", "reduce_replicates", "run_reduced"]
 
-#: Replicates simulated and reduced at a time: 1,000 x 301 steps x 12 buffers of float64 is
-#: 29 MB for the paper's cycle (the reduction takes a few such arrays at once). Fixed (not
-#: chosen from the machine) so that the merged statistics depend only on seed and replicates.
-REDUCE_CHUNK = 1000
+#: Replicates simulated and reduced at a time: 1,024 x 301 steps x 12 buffers of float64 is
+#: 30 MB for the paper's cycle. A multiple of the reduction's block (64 replicates), so the
+#: merged statistics are those of any other such chunking, bit for bit; fixed (not chosen
+#: from the machine) so that they depend only on seed and replicates.
+REDUCE_CHUNK = 1024
+
+
+def _reduce_chunk(scenario, first: int, count: int, seed: int, steps: int, side, progress):
+    """``(ChunkStats, per-replicate metrics, design)`` of replicates ``first ..
+    first + count - 1``. The metrics run on the ``side`` thread while the statistics are
+    computed on numba's threads (both release the GIL)."""
+    from swarmsim.aggregate import simulate_aggregate
+    from swarmsim.reduction import reduce_levels
+    from swarmsim.sweep.metrics import replicate_metrics
+
+    res = simulate_aggregate(
+        scenario, count, seed, steps, detail=(), first_replicate=first, progress=progress
+    )
+    per = side.submit(replicate_metrics, scenario, res.levels, res.mass_balance_error(), first)
+    stats = reduce_levels(res.levels)
+    return stats, per.result(), res.design
 
 
 def reduce_replicates(scenario, replicates: int, seed: int, steps: int, progress=None):
     """``(stats, per-replicate metrics, design)`` of replicates ``0 .. replicates-1``,
-    simulated and reduced chunk by chunk (``swarmsim run --reduce`` without the files).
-
-    A chunk's metrics are computed on a second thread while its statistics are (both are
-    mostly NumPy work that releases the GIL), then the chunk is dropped.
-    """
+    simulated and reduced chunk by chunk (``swarmsim run --reduce`` without the files)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from swarmsim.aggregate import simulate_aggregate
-    from swarmsim.reduction import LevelStats, StatsAccumulator
-    from swarmsim.sweep.metrics import replicate_metrics
+    from swarmsim.reduction import StatsAccumulator
 
     acc = StatsAccumulator()
     metrics = []
@@ -47,22 +60,15 @@ def reduce_replicates(scenario, replicates: int, seed: int, steps: int, progress
     with ThreadPoolExecutor(1) as side:
         for k, first in enumerate(range(0, replicates, REDUCE_CHUNK)):
             count = min(REDUCE_CHUNK, replicates - first)
-            res = simulate_aggregate(
-                scenario, count, seed, steps, detail=(), first_replicate=first, progress=progress
-            )
-            design = res.design
-            per = side.submit(
-                replicate_metrics, scenario, res.levels, res.mass_balance_error(), first
-            )
-            acc.add(k, LevelStats.from_levels(res.levels))
-            metrics.append(per.result())
-            del res
+            stats, per, design = _reduce_chunk(scenario, first, count, seed, steps, side, progress)
+            acc.add(k, stats)
+            metrics.append(per)
     return acc.result(), pd.concat(metrics, ignore_index=True), design
 
 
 def run_reduced(args: argparse.Namespace, scenario, out: Path) -> int:
     """Simulate ``args.replicates`` replicates chunk by chunk and write the reduced results."""
-    from swarmsim.reduction import stats_frame
+    from swarmsim.reduction import RELATIVE_ERROR, stats_frame
 
     if args.model != "aggregate":
         raise SwarmsimError("--reduce applies to --model aggregate only")
@@ -83,7 +89,7 @@ def run_reduced(args: argparse.Namespace, scenario, out: Path) -> int:
         "reduced": True,
         "design": design.to_dict(),
         "mass_balance_max_error": float(per["mass_balance_error"].max()),
-        "quantile_rank_error": stats.rank_error(),
+        "quantile_error": stats.error_statement(),
     }
     with staged_directory(out) as stage:
         write_parquet(stats_frame(stats), stage / "stats.parquet")
@@ -102,8 +108,8 @@ def run_reduced(args: argparse.Namespace, scenario, out: Path) -> int:
             f"reduced, seed {seed}, {wall:.2f} s\n"
             f"  design {d['law']}: margin {d['margin']:+.4f} ({d['verdict']})\n"
             + "".join(f"  note: {n}\n" for n in design_notes(scenario, d))
-            + f"  quantiles q05/q50/q95 within +-{stats.rank_error():.2%} of the replicates "
-            "in rank; mean and std exact\n"
+            + f"  quantiles q05/q50/q95 within {RELATIVE_ERROR:.2%} of the values they lie "
+            "between; mean and std exact\n"
             f"  results in {out}/ (stats.parquet, metrics.parquet, summary.json, scenario.toml)"
         )
     return 0

@@ -242,7 +242,7 @@ def _finish_point(
             {
                 "reduced": True,
                 "mass_balance_max_error": float(metrics["mass_balance_error"].max()),
-                "quantile_rank_error": stats.rank_error(),
+                "quantile_error": stats.error_statement(),
             }
         )
     else:

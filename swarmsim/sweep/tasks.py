@@ -107,9 +107,9 @@ def run_task(task: Task) -> ChunkOutput:
     metrics = replicate_metrics(scenario, result.levels, balance, task.first)
     out = ChunkOutput(task.point, task.chunk, task.first, metrics, design=result.design)
     if task.reduce:
-        from swarmsim.reduction import LevelStats
+        from swarmsim.reduction import reduce_levels
 
-        out.stats = LevelStats.from_levels(np.asarray(result.levels))
+        out.stats = reduce_levels(np.asarray(result.levels))
     else:
         # the scenario object is rebuilt by the receiver: it need not travel back
         result.scenario = None
