@@ -351,12 +351,12 @@ class MetricSpec:
         if steps < 0:
             raise ValueError(f"steps = {steps}: must be >= 0")
         ds = tuple(sorted({int(d) for d in disturbance_steps if 0 < int(d) <= steps}))
-        win = (min(int(window[0]), max(steps - 1, 0)), min(int(window[1]), steps))
-        if not 0 <= win[0] <= win[1]:
+        if not 0 <= int(window[0]) < int(window[1]):
             raise ValueError(
-                f"fluctuation window {tuple(window)}: must satisfy 0 <= start <= end "
-                f"(clipped to the run of {steps} steps: {win})"
+                f"fluctuation window {tuple(window)} must satisfy 0 <= start < end (steps)"
             )
+        # clipped, start < end still when T >= 1; (0, 0) when T = 0
+        win = (min(int(window[0]), max(steps - 1, 0)), min(int(window[1]), steps))
         last = None
         if consensus is not None:
             last = float(np.asarray(consensus, dtype=float).reshape(-1)[-1])

@@ -236,8 +236,14 @@ def test_negative_stock_counts_steps_not_buffers():
 
 def test_bad_windows_and_shapes_are_refused():
     lv = random_levels(1, 2, 11, 4)
-    with pytest.raises(ValueError, match="window"):
-        m.run_metrics(lv, disturbance_steps=(), window=(8, 5))
+    for window in ((8, 5), (5, 5), (-1, 5)):
+        with pytest.raises(ValueError, match=r"window \(-?\d, 5\) must satisfy"):
+            m.run_metrics(lv, disturbance_steps=(), window=window)
+    # a window past the end is clipped to the run (steps 9 .. 10 here)
+    np.testing.assert_array_equal(
+        m.run_metrics(lv, disturbance_steps=(), window=(250, 300)).fluctuation,
+        m.fluctuation(lv, (9, 10)),
+    )
     spec = m.MetricSpec.build(10, (), expected=np.zeros(11))
     with pytest.raises(ValueError, match=r"\(b, 11, 2N\)"):
         spec.compute(lv[:, :5], None, spec.empty(2))
