@@ -6,16 +6,25 @@ for one, aborts a forked child of a process that has run a parallel region ("for
 from a process already using GNU OpenMP"). A forkserver is a fresh process that forks the
 workers; it is told to import swarmsim's simulators first, so that each worker starts with
 them loaded instead of importing them again (about a second each on a loaded machine).
+
+:func:`share_range` runs a range of independent items on this process and a pool together:
+this process computes from the first moment, while the pool's workers start.
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
+import queue
+import threading
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import TypeVar
 
-__all__ = ["PRELOAD", "cores", "process_pool", "start_method"]
+__all__ = ["GUIDE", "PRELOAD", "cores", "process_pool", "share_range", "start_method"]
+
+T = TypeVar("T")
 
 #: Modules the forkserver imports before it forks workers (``__main__`` is its default). They
 #: apply when this process starts the forkserver; one started earlier keeps what it had.
@@ -45,3 +54,114 @@ def process_pool(
     return ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=initializer, initargs=initargs
     )
+
+
+#: A pool worker takes ``ceil(remaining / (GUIDE * workers))`` items at a time: long ranges
+#: while much remains (few round trips), short ones at the end, so that all finish together.
+GUIDE = 4
+#: Ranges handed to each pool worker ahead: the next one is already in its pipe when it
+#: finishes one, since this process, busy in its own items, hands out work only when it
+#: gets the GIL (the switch interval is 5 ms, a hand-over takes several).
+_AHEAD = 2
+_END = object()
+
+
+def share_range(
+    task: Callable[[int, int], T],
+    first: int,
+    count: int,
+    workers: int,
+    on_done: Callable[[int, int, T], None],
+) -> None:
+    """Run ``task(a, n)`` on consecutive ranges ``a .. a + n - 1`` that cover ``first ..
+    first + count - 1`` once, on this process and a pool of ``workers - 1`` processes.
+
+    ``on_done(a, n, result)`` is called on this thread for every range, in the order they
+    finish. This process takes one item at a time from the end of the range and starts at
+    once; the pool, started by a thread beside it (its start, the forkserver's imports
+    included, takes a second or more), takes ranges from the front (:data:`GUIDE`). Which
+    ranges there are and where each runs depends on timing: ``task`` must give item ``i``
+    the same result in any range (every replicate its own random streams). ``task`` must
+    pickle (a module-level function, or a :func:`functools.partial` of one).
+
+    An error in a range stops the distribution: the ranges already running finish, then it
+    is raised here (the first one seen).
+    """
+    if count <= 0:
+        return
+    if workers <= 1:
+        on_done(first, count, task(first, count))
+        return
+    lock = threading.Lock()
+    span = [first, first + count]  # the items no one has taken yet
+    per_take = GUIDE * workers
+
+    def take(front: bool) -> tuple[int, int] | None:
+        with lock:
+            lo, hi = span
+            if lo >= hi:
+                return None
+            if not front:
+                span[1] = hi - 1
+                return hi - 1, 1
+            n = math.ceil((hi - lo) / per_take)
+            span[0] = lo + n
+            return lo, n
+
+    def stop() -> None:
+        with lock:
+            span[0] = span[1]
+
+    finished: queue.SimpleQueue = queue.SimpleQueue()
+
+    def feed() -> None:
+        try:
+            with process_pool(workers - 1) as pool:
+                # start a worker first (this waits for the forkserver's imports) and only then
+                # take items: those taken meanwhile by this process need no pool
+                pool.submit(int).result()
+                running: dict = {}
+                while True:
+                    while len(running) < _AHEAD * (workers - 1):
+                        got = take(front=True)
+                        if got is None:
+                            break
+                        running[pool.submit(task, *got)] = got
+                    if not running:
+                        break
+                    done, _ = wait(running, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        finished.put((*running.pop(fut), fut.result()))
+        except BaseException as exc:  # handed to the caller's thread, raised there
+            stop()
+            finished.put(exc)
+        finally:
+            finished.put(_END)
+
+    feeder = threading.Thread(target=feed, name="swarmsim-share-range", daemon=True)
+    feeder.start()
+    ended = False
+
+    def drain(block: bool) -> None:
+        nonlocal ended
+        while not ended:
+            try:
+                item = finished.get(block=block)
+            except queue.Empty:
+                return
+            if item is _END:
+                ended = True
+            elif isinstance(item, BaseException):
+                raise item
+            else:
+                on_done(*item)
+
+    try:
+        while (got := take(front=False)) is not None:
+            on_done(*got, task(*got))
+            drain(block=False)
+        drain(block=True)
+    except BaseException:
+        stop()
+        feeder.join()
+        raise

@@ -1,11 +1,19 @@
-"""Process pools never fork this process (swarmsim.processes), and the vehicle level's pool
-runs after the aggregate kernel has run in the same process."""
+"""Process pools never fork this process (swarmsim.processes), the vehicle level's pool runs
+after the aggregate kernel has run in the same process, and share_range splits a range
+between this process and a pool."""
 
 from __future__ import annotations
 
-import numpy as np
+import os
+import time
+from functools import partial
+from pathlib import Path
+from threading import get_ident
 
-from swarmsim.processes import process_pool, start_method
+import numpy as np
+import pytest
+
+from swarmsim.processes import process_pool, share_range, start_method
 
 
 def test_pools_are_started_by_forkserver_or_spawn():
@@ -28,3 +36,61 @@ def test_vehicle_pool_after_the_aggregate_kernel():
     two = simulate_vehicles(sc, replicates=2, seed=3, steps=30, workers=2)
     np.testing.assert_array_equal(one.levels, two.levels)
     assert not np.array_equal(two.levels[0], two.levels[1])
+
+
+def _wait_for(marker: Path, seconds: float = 300.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not marker.exists():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"no pool worker started a range within {seconds} s")
+        time.sleep(0.01)
+
+
+def _squares(marker: str, parent: int, fail: int, a: int, n: int) -> tuple[int, list[int]]:
+    """Items a .. a + n - 1 squared, with the pid that computed them. In a worker it marks
+    that the pool has started; this process waits for that mark, so both take part."""
+    if os.getpid() == parent:
+        _wait_for(Path(marker))
+    else:
+        Path(marker).touch()
+    if a <= fail < a + n:
+        raise ValueError(f"item {fail}")
+    return os.getpid(), [i * i for i in range(a, a + n)]
+
+
+def _share(tmp_path, first: int, count: int, fail: int = -1) -> list[tuple]:
+    calls = []
+    task = partial(_squares, str(tmp_path / "started"), os.getpid(), fail)
+    share_range(task, first, count, 2, lambda a, n, r: calls.append((a, n, r, get_ident())))
+    return calls
+
+
+def test_share_range_covers_the_range_once(tmp_path):
+    calls = _share(tmp_path, 5, 120)
+    ranges = sorted((a, n) for a, n, _, _ in calls)
+    assert [a for a, _ in ranges] == [5 + sum(n for _, n in ranges[:k]) for k in range(len(ranges))]
+    assert sum(n for _, n in ranges) == 120
+    got = {a + k: v for a, _, (_, vals), _ in calls for k, v in enumerate(vals)}
+    assert got == {i: i * i for i in range(5, 125)}
+    assert {ident for *_, ident in calls} == {get_ident()}  # on_done on the calling thread
+    here = [(a, n) for a, n, (pid, _), _ in calls if pid == os.getpid()]
+    pool = [(a, n) for a, n, (pid, _), _ in calls if pid != os.getpid()]
+    assert here and pool
+    # this process takes single items from the end, the pool ranges from the front
+    assert all(n == 1 for _, n in here)
+    assert min(a for a, _ in here) > max(a for a, _ in pool)
+    assert sorted(a for a, _ in here) == list(range(125 - len(here), 125))
+
+
+def test_share_range_one_worker_runs_here():
+    calls = []
+    share_range(lambda a, n: list(range(a, a + n)), 3, 4, 1, lambda *c: calls.append(c))
+    assert calls == [(3, 4, [3, 4, 5, 6])]
+
+
+@pytest.mark.parametrize("where", ["pool", "here"])
+def test_share_range_raises_a_task_error(tmp_path, where):
+    # the pool starts at the front, this process at the end
+    fail = 0 if where == "pool" else 59
+    with pytest.raises(ValueError, match=f"item {fail}"):
+        _share(tmp_path, 0, 60, fail=fail)

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
+import swarmsim.vehicles.simulate as simulate_module
 from swarmsim.scenario.loader import load_scenario
 from swarmsim.vehicles import simulate_vehicles
 
@@ -52,6 +56,52 @@ def test_workers_do_not_change_results(scenario):
     np.testing.assert_array_equal(one.levels, two.levels)
     for name in ("trips", "routes", "positions", "segments", "events"):
         pd.testing.assert_frame_equal(one.tables()[name], two.tables()[name], check_exact=True)
+
+
+class _Marked:
+    """A chunk task that returns ``(pid, runs)``; the first range a pool worker starts
+    leaves a mark that this process waits for before its first replicate, so that both
+    compute part of the run (else a short run is done here before the pool has started)."""
+
+    def __init__(self, task, marker: Path, parent: int):
+        self.task, self.marker, self.parent = task, marker, parent
+
+    def __call__(self, a: int, n: int):
+        if os.getpid() != self.parent:
+            self.marker.touch()
+        deadline = time.monotonic() + 300
+        while not self.marker.exists():
+            assert time.monotonic() < deadline, "no pool worker started within 300 s"
+            time.sleep(0.01)
+        return os.getpid(), self.task(a, n)
+
+
+def test_this_process_and_the_pool_share_a_run_bit_for_bit(scenario, tmp_path, monkeypatch):
+    real = simulate_module.share_range
+    where: dict[int, int] = {}
+
+    def marked(task, first, count, workers, on_done):
+        def done(a, n, result):
+            pid, runs = result
+            where.update((r, pid) for r in range(a, a + n))
+            on_done(a, n, runs)
+
+        real(_Marked(task, tmp_path / "started", os.getpid()), first, count, workers, done)
+
+    kw = dict(replicates=20, seed=15, steps=120, detail=(2, 21), first_replicate=2)
+    one = simulate_vehicles(scenario, **kw)
+    monkeypatch.setattr(simulate_module, "share_range", marked)
+    two = simulate_vehicles(scenario, workers=2, **kw)
+    assert sorted(where) == list(range(2, 22))
+    here = {r for r, pid in where.items() if pid == os.getpid()}
+    assert here and len(here) < 20  # both took part; this process from the end
+    assert here == set(range(22 - len(here), 22))
+    np.testing.assert_array_equal(two.replicate_index, np.arange(2, 22))
+    for name in ("levels", "in_transit", "external"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+    a, b = one.tables(), two.tables()
+    for name in a:
+        pd.testing.assert_frame_equal(a[name], b[name], check_exact=True)
 
 
 def test_replicate_does_not_depend_on_the_number_of_replicates(scenario):

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
+from functools import partial
 
 import numpy as np
 
 from swarmsim.errors import ScenarioError
-from swarmsim.processes import process_pool
+from swarmsim.processes import share_range
 from swarmsim.rng import replicate_streams
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design, design
@@ -19,9 +19,6 @@ from swarmsim.vehicles.result import VehicleResult
 from swarmsim.vehicles.transit import TransitModel
 
 __all__ = ["simulate_vehicles"]
-
-#: Chunks per worker: small enough to balance the load, large enough to amortize pickling.
-CHUNKS_PER_WORKER = 4
 
 
 def _run_chunk(
@@ -101,9 +98,11 @@ def simulate_vehicles(
         ``first_replicate .. first_replicate + replicates - 1``, the same ones, bit for bit,
         as a run of more replicates from 0 computes at those indices.
     workers:
-        Processes; ``> 1`` runs chunks of replicates in a pool of that many worker
-        processes (started by a forkserver, never forked from this process:
-        :mod:`swarmsim.processes`).
+        Processes computing replicates: this one and, for ``workers > 1``, a pool of
+        ``workers - 1`` worker processes (started by a forkserver, never forked from this
+        process: :mod:`swarmsim.processes`). This process runs replicates one at a time from
+        the last one down, from the start (while the pool's workers start); the pool takes
+        chunks from the front (:func:`swarmsim.processes.share_range`).
     progress:
         Called with the number of replicate-steps done since the last call.
     _delay_offset:
@@ -134,30 +133,19 @@ def simulate_vehicles(
             progress,
         )  # fmt: skip
     else:
-        size = max(1, math.ceil(replicates / (workers * CHUNKS_PER_WORKER)))
-        starts = list(range(first, first + replicates, size))
-        runs = []
-        with process_pool(workers) as pool:
-            futures = [
-                pool.submit(
-                    _run_chunk,
-                    scenario,
-                    config,
-                    dsg,
-                    seed,
-                    steps,
-                    a,
-                    min(size, first + replicates - a),
-                    detail_set,
-                    _delay_offset,
-                )
-                for a in starts
-            ]
-            for fut in futures:
-                chunk = fut.result()
-                runs.extend(chunk)
-                if progress is not None:
-                    progress(len(chunk) * steps)
+        slots: list[ReplicateRun | None] = [None] * replicates
+
+        def keep(a: int, n: int, chunk: list[ReplicateRun]) -> None:
+            slots[a - first : a - first + n] = chunk
+            if progress is not None:
+                progress(n * steps)
+
+        task = partial(
+            _run_chunk, scenario, config, dsg, seed, steps,
+            detail=detail_set, delay_offset=_delay_offset,
+        )  # fmt: skip
+        share_range(task, first, replicates, workers, keep)
+        runs = slots  # every slot filled: share_range covers the range or raises
     wall = time.perf_counter() - t0
     return VehicleResult(
         scenario=scenario,
