@@ -64,38 +64,38 @@ class _RouteVehicle(VehicleBase):
 
     def _run(self):
         fl = self.floor
-        env = fl.env
-        lev = fl.lev
         pool = fl.pools[self.home]
-        e = self.home
-        d_row = 2 * fl.dst[e]
-        sx, sy = fl.pos[fl.src[e]]
-        dx, dy = fl.pos[fl.dst[e]]
         while True:
             a, dur, row = yield self.wake
-            self.wake = env.event()
-            now = env.now
-            self.set_state(S_LOADED if a > 0 else S_VIRTUAL, now, sx, sy, dx, dy, e + 1)
-            if dur > 0:
-                yield env.timeout(dur)
-            lev[d_row] += a
-            fl.carried -= a
-            now = env.now
-            row[7] = now
-            self.set_state(IDLE, now, sx, sy, sx, sy, 0)  # instant return to the source
+            self.wake = fl.env.event()
+            yield from self._trip(a, dur, row)
             pool.append(self)
 
+    def _trip(self, a: int, dur: int, row):
+        """Carry ``a`` (+1 a unit, -1 the virtual unit) along the route for ``dur`` steps into
+        the destination's input buffer, then stand idle at the source again (the return is
+        instant); the arrival step goes into ``row``, the trip's row of the table."""
+        fl = self.floor
+        env = fl.env
+        e = self.home
+        sx, sy = fl.pos[fl.src[e]]
+        dx, dy = fl.pos[fl.dst[e]]
+        self.set_state(S_LOADED if a > 0 else S_VIRTUAL, env.now, sx, sy, dx, dy, e + 1)
+        if dur > 0:
+            yield env.timeout(dur)
+        fl.lev[2 * fl.dst[e]] += a
+        fl.carried -= a
+        now = env.now
+        row[7] = now
+        self.set_state(IDLE, now, sx, sy, sx, sy, 0)  # instant return to the source
 
-class _Candidate(VehicleBase):
+
+class _Candidate(_RouteVehicle):
     """A vehicle of a swarm route (K > 1): while it is one of the route's K candidates it
-    draws for itself at every broadcast of the route's guidance."""
+    draws for itself at every broadcast of the route's guidance (its trips are a route
+    vehicle's)."""
 
-    __slots__ = ("home",)
-
-    def __init__(self, floor: AggregateFloor, vid: int, route: int) -> None:
-        super().__init__(floor, vid, floor.src[route])
-        self.home = route
-        floor.env.process(self._run())
+    __slots__ = ()
 
     def _run(self):
         fl = self.floor
@@ -104,9 +104,6 @@ class _Candidate(VehicleBase):
         k = fl.swarm
         draw = fl.own_draw
         bcast, listening, queued = fl.bcast, fl.listening, fl.queued[e]
-        d_row = 2 * fl.dst[e]
-        sx, sy = fl.pos[fl.src[e]]
-        dx, dy = fl.pos[fl.dst[e]]
         listen = listening[e] < k
         if listen:
             listening[e] += 1
@@ -127,14 +124,7 @@ class _Candidate(VehicleBase):
             else:
                 listening[e] -= 1
             dur, row = fl.take(e, a, self.id)
-            self.set_state(S_LOADED if a > 0 else S_VIRTUAL, env.now, sx, sy, dx, dy, e + 1)
-            if dur > 0:
-                yield env.timeout(dur)
-            fl.lev[d_row] += a
-            fl.carried -= a
-            now = env.now
-            row[7] = now
-            self.set_state(IDLE, now, sx, sy, sx, sy, 0)  # instant return to the source
+            yield from self._trip(a, dur, row)
             listen = listening[e] < k
             if listen:
                 listening[e] += 1
