@@ -36,6 +36,7 @@ from scipy import stats
 
 from swarmsim.analysis import metrics as mt
 from swarmsim.analysis.stats import mean_ci
+from swarmsim.analysis.studies.output import write_outputs
 from swarmsim.bench.vehicles import large_scenario
 from swarmsim.scenario import load_scenario
 from swarmsim.scenario.model import Scenario
@@ -331,20 +332,5 @@ def figure(study: AutonomousStudy):
 
 def write(study: AutonomousStudy, out: Path) -> list[Path]:
     """Write replicates.csv, compare.csv, dispatch.png and report.md into ``out``."""
-    import matplotlib.pyplot as plt
-
-    from swarmsim import io as sio
-
-    out = Path(out)
-    paths = [
-        sio.write_text(study.replicates.to_csv(index=False), out / "replicates.csv"),
-        sio.write_text(study.compare.to_csv(index=False), out / "compare.csv"),
-    ]
-    fig = figure(study)
-    try:
-        with sio.atomic_path(out / "dispatch.png", ".png.tmp") as tmp:
-            fig.savefig(tmp, dpi=200, format="png")
-    finally:
-        plt.close(fig)
-    paths += [out / "dispatch.png", sio.write_text(report(study), out / "report.md")]
-    return paths
+    tables = {"replicates.csv": study.replicates, "compare.csv": study.compare}
+    return write_outputs(out, tables, "dispatch.png", figure(study), report(study))

@@ -35,6 +35,7 @@ from swarmsim.aggregate import simulate_aggregate
 from swarmsim.analysis import metrics as mt
 from swarmsim.analysis.checks import VIOLATED, drift_checks
 from swarmsim.analysis.stats import mean_ci
+from swarmsim.analysis.studies.output import write_outputs
 from swarmsim.scenario import load_scenario
 from swarmsim.scenario.builtin import builtin_names
 from swarmsim.scenario.loader import parse_scenario
@@ -370,19 +371,5 @@ def report(study: TopologiesStudy) -> str:
 
 def write(study: TopologiesStudy, out: Path) -> list[Path]:
     """Write cyclic.csv, scaling.csv, scaling.png and report.md into ``out`` (a staging dir)."""
-    import matplotlib.pyplot as plt
-
-    from swarmsim import io as sio
-
-    paths = [
-        sio.write_text(study.cyclic.to_csv(index=False), out / "cyclic.csv"),
-        sio.write_text(study.scaling.to_csv(index=False), out / "scaling.csv"),
-    ]
-    fig = figure(study)
-    try:
-        with sio.atomic_path(out / "scaling.png", ".png.tmp") as tmp:
-            fig.savefig(tmp, dpi=200, format="png")
-    finally:
-        plt.close(fig)
-    paths += [out / "scaling.png", sio.write_text(report(study), out / "report.md")]
-    return paths
+    tables = {"cyclic.csv": study.cyclic, "scaling.csv": study.scaling}
+    return write_outputs(out, tables, "scaling.png", figure(study), report(study))
