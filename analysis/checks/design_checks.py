@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pandas as pd
@@ -65,6 +65,23 @@ def _grid(design: Design) -> np.ndarray:
     return np.vstack([base, edges.reshape(-1, c.delta.size)])
 
 
+def _draw_blocks(
+    u_c: np.ndarray, actuator: Actuator, rng: np.random.Generator, samples: int
+) -> Iterator[tuple[slice, np.ndarray, np.ndarray]]:
+    """``samples`` draws of ``actuator`` at every entry of ``u_c`` (``(P, M)``), a block of
+    columns at a time (about ``_DRAW_BLOCK`` draws): ``(columns, u_c[:, columns], draws)``
+    with ``draws`` of shape ``(samples, P, len(columns))``, as floats."""
+    pts, m = u_c.shape
+    block = max(1, _DRAW_BLOCK // (samples * pts))
+    for lo in range(0, m, block):
+        u = u_c[:, lo : lo + block]
+        draws = np.asarray(
+            actuator(np.broadcast_to(u, (samples, *u.shape)), rng.random((samples, *u.shape))),
+            dtype=float,
+        )
+        yield slice(lo, lo + block), u, draws
+
+
 def actuator_pvalues(
     u_c: np.ndarray, actuator: Actuator, rng: np.random.Generator, samples: int = OSP_SAMPLES
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -77,19 +94,12 @@ def actuator_pvalues(
     the firing counts and the impossible-draw counts, each ``(P, M)``.
     """
     u_c = np.asarray(u_c, dtype=float)
-    pts, m = u_c.shape
-    fired = np.zeros((pts, m), dtype=np.int64)
-    impossible = np.zeros((pts, m), dtype=np.int64)
-    block = max(1, _DRAW_BLOCK // (samples * pts))
-    for lo in range(0, m, block):
-        u = u_c[:, lo : lo + block]
-        draws = np.asarray(
-            actuator(np.broadcast_to(u, (samples, *u.shape)), rng.random((samples, *u.shape))),
-            dtype=float,
-        )
+    fired = np.zeros(u_c.shape, dtype=np.int64)
+    impossible = np.zeros(u_c.shape, dtype=np.int64)
+    for cols, u, draws in _draw_blocks(u_c, actuator, rng, samples):
         nonzero = draws != 0
-        impossible[:, lo : lo + block] = (nonzero & (draws != np.sign(u)[None])).sum(axis=0)
-        fired[:, lo : lo + block] = nonzero.sum(axis=0)
+        impossible[:, cols] = (nonzero & (draws != np.sign(u)[None])).sum(axis=0)
+        fired[:, cols] = nonzero.sum(axis=0)
     p = np.where(impossible > 0, 0.0, binomial_pvalues(fired, samples, np.abs(u_c)))
     return p, fired, impossible
 
@@ -134,21 +144,13 @@ def swarm_actuator_pvalues(
     and the index into :data:`SWARM_TESTS` of the smallest of the three p-values (``(P, M)``).
     """
     u_c = np.asarray(u_c, dtype=float)
-    pts, m = u_c.shape
     k = int(vehicles)
-    units, none, many, impossible = (np.zeros((pts, m), dtype=np.int64) for _ in range(4))
-    block = max(1, _DRAW_BLOCK // (samples * pts))
-    for lo in range(0, m, block):
-        u = u_c[:, lo : lo + block]
-        draws = np.asarray(
-            actuator(np.broadcast_to(u, (samples, *u.shape)), rng.random((samples, *u.shape))),
-            dtype=float,
-        )
+    units, none, many, impossible = (np.zeros(u_c.shape, dtype=np.int64) for _ in range(4))
+    for cols, u, draws in _draw_blocks(u_c, actuator, rng, samples):
         count = np.abs(draws)
         bad = ~np.isfinite(draws) | (count != np.round(count)) | (count > k)
         bad |= (draws != 0) & (np.sign(draws) != np.sign(u)[None])
         ok = np.where(bad, 0.0, count)
-        cols = slice(lo, lo + block)
         impossible[:, cols] = bad.sum(axis=0)
         units[:, cols] = ok.sum(axis=0).astype(np.int64)
         none[:, cols] = ((ok == 0) & ~bad).sum(axis=0)

@@ -25,6 +25,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import stats
 
+#: A linear operator of the plant: sparse or dense.
+Matrix = sp.spmatrix | np.ndarray
+
 __all__ = [
     "StepMoments",
     "bernstein_halfwidth",
@@ -98,10 +101,21 @@ class StepMoments:
         return self.mean + self.bound
 
 
+def _batch(
+    F: Matrix, H: Matrix, P: Matrix, S: np.ndarray, MU: np.ndarray
+) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix, np.ndarray, np.ndarray]:
+    """The operators as CSR matrices, the states ``S`` and means ``MU`` as 2-D float arrays
+    (one row per state of the batch)."""
+    S = np.atleast_2d(np.asarray(S, dtype=float))
+    MU = np.atleast_2d(np.asarray(MU, dtype=float))
+    F, H, P = (sp.csr_matrix(X) for X in (F, H, P))
+    return F, H, P, S, MU
+
+
 def quadratic_step_moments(
-    F: sp.spmatrix | np.ndarray,
-    H: sp.spmatrix | np.ndarray,
-    P: sp.spmatrix | np.ndarray,
+    F: Matrix,
+    H: Matrix,
+    P: Matrix,
     s: np.ndarray,
     mu: np.ndarray,
 ) -> StepMoments:
@@ -123,9 +137,9 @@ def quadratic_step_moments(
 
 
 def step_moments(
-    F: sp.spmatrix | np.ndarray,
-    H: sp.spmatrix | np.ndarray,
-    P: sp.spmatrix | np.ndarray,
+    F: Matrix,
+    H: Matrix,
+    P: Matrix,
     S: np.ndarray,
     MU: np.ndarray,
     vehicles: int = 1,
@@ -135,9 +149,7 @@ def step_moments(
     (:func:`swarm_step_moments`)."""
     if vehicles > 1:
         return swarm_step_moments(F, H, P, S, MU, vehicles)
-    S = np.atleast_2d(np.asarray(S, dtype=float))
-    MU = np.atleast_2d(np.asarray(MU, dtype=float))
-    F, H, P = (sp.csr_matrix(X) for X in (F, H, P))
+    F, H, P, S, MU = _batch(F, H, P, S, MU)
     m0 = np.asarray(F @ S.T).T
     g = np.asarray(H.T @ (P @ m0.T)).T  # (B, M)
     K = (H.T @ P @ H).toarray()
@@ -163,9 +175,9 @@ def step_moments(
 
 
 def swarm_step_moments(
-    F: sp.spmatrix | np.ndarray,
-    H: sp.spmatrix | np.ndarray,
-    P: sp.spmatrix | np.ndarray,
+    F: Matrix,
+    H: Matrix,
+    P: Matrix,
     S: np.ndarray,
     MU: np.ndarray,
     vehicles: int,
@@ -193,9 +205,7 @@ def swarm_step_moments(
     if int(vehicles) != vehicles or vehicles < 1:
         raise ValueError(f"vehicles = {vehicles!r}: must be an integer >= 1")
     k = float(vehicles)
-    S = np.atleast_2d(np.asarray(S, dtype=float))
-    MU = np.atleast_2d(np.asarray(MU, dtype=float))
-    F, H, P = (sp.csr_matrix(X) for X in (F, H, P))
+    F, H, P, S, MU = _batch(F, H, P, S, MU)
     sign = np.sign(MU)
     if top is None:
         a = np.abs(MU)  # E[N_e]
