@@ -7,6 +7,8 @@ import pandas as pd
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
+from rrd_helpers import record_vehicle_tables
+from rrd_helpers import rrd_table as table
 
 from swarmsim.aggregate import simulate_aggregate
 from swarmsim.cli.main import main
@@ -18,22 +20,6 @@ STEPS = 160  # past the paper's disturbance at step 150
 
 
 pytestmark = pytest.mark.usefixtures("strict_rerun")
-
-
-def table(path, entity, component):
-    chunks = (
-        RrdReader(path)
-        .stream()
-        .filter(content=entity, is_static=False, components=component)
-        .to_chunks()
-    )
-    t = pa.concat_tables(
-        [
-            pa.Table.from_batches([c.to_record_batch()]).select(["step", "sim_time", component])
-            for c in chunks
-        ]
-    )
-    return t.sort_by([("sim_time", "ascending")])
 
 
 def net_transit_points(path) -> np.ndarray:
@@ -123,7 +109,6 @@ def test_vehicle_level_run_recorded(tmp_path, mode):
     """A real vehicle-level run (breakdowns on in physical mode): buffers equal its levels,
     every vehicle lies on a route segment, on the straight line of one of its empty trips,
     or at a PP, and its lost dispatches and breakdowns are in the event log."""
-    from swarmsim.recording.directory import levels_from_trajectories
     from swarmsim.vehicles import VehicleConfig, simulate_vehicles
 
     sc = load_scenario(resolve_scenario("paper/case-2-3"))
@@ -134,16 +119,7 @@ def test_vehicle_level_run_recorded(tmp_path, mode):
     res = simulate_vehicles(sc, 1, steps=60, config=cfg)
     tabs = res.tables()
     path = tmp_path / "veh.rrd"
-    record_run(
-        path,
-        factory=sc.factory,
-        levels=levels_from_trajectories(tabs["trajectories"], 0, "trajectories"),
-        steps=60,
-        routes_frame=tabs["routes"],
-        segments_frame=tabs["segments"],
-        trips_frame=tabs["trips"],
-        events_frame=tabs["events"],
-    )
+    record_vehicle_tables(path, sc.factory, tabs, 60)
     vals = (
         table(path, "/buffers/pp3/output", "Scalars:scalars").column("Scalars:scalars").to_pylist()
     )
