@@ -29,6 +29,7 @@ import pytest
 import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scenario_tables import procedure2_cycle
 
 from swarmsim.cli.main import main
 
@@ -41,32 +42,16 @@ DEFAULT, SLOW = 40, 400
 
 # ---------------------------------------------------------------------- valid starting points
 BASES: list[dict[str, Any]] = [
-    {  # the paper's kind: a cycle under Procedure 2 with flows and a disturbance
-        "name": "fuzz-cycle",
-        "description": "a cycle",
-        "steps": 20,
-        "seed": 1,
-        "factory": {
-            "topology": "cycle",
-            "size": 4,
-            "production_gain": 0.1,
-            "input_levels": [5, 6, 7, 8],
-            "output_levels": [3.0, 2.0, 1.0, 0.5],
-        },
-        "control": {
-            "law": "procedure2",
-            "normalizer": "arctan",
-            "gain": 0.75,
-            "delta": "min",
-            "nominal_delay": 2,
-        },
-        "transport": {"delay": 2},
-        "flows": [
-            {"pp": 1, "buffer": "input", "rate": 0.05},
-            {"pp": 4, "buffer": "output", "rate": -0.05},
-        ],
-        "disturbances": [{"step": 10, "pp": 2, "buffer": "output", "amount": -3.0}],
-    },
+    # the paper's kind: a cycle under Procedure 2 with flows and a disturbance
+    procedure2_cycle(
+        "fuzz-cycle",
+        "a cycle",
+        20,
+        [5, 6, 7, 8],
+        [3.0, 2.0, 1.0, 0.5],
+        delay=2,
+        disturbance=(10, 2, -3.0),
+    ),
     {  # an explicit graph with a layout, per-route lists and a vehicle floor
         "name": "fuzz-graph",
         "steps": 15,

@@ -9,6 +9,7 @@ import pandas as pd
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
+from scenario_tables import cycle_toml
 
 from swarmsim.cli.main import main
 from swarmsim.recording import RecordingError, record_directory
@@ -16,21 +17,7 @@ from swarmsim.recording import RecordingError, record_directory
 T = 12
 N = 3
 # The run was shortened with --steps 12, so the disturbance at step 40 falls outside it.
-SCENARIO = """name = "hand-made"
-steps = 50
-seed = 1
-[factory]
-topology = "cycle"
-size = 3
-production_gain = 0.1
-input_levels = [1, 2, 3]
-output_levels = [4, 5, 6]
-[control]
-law = "procedure1"
-gain = 0.3
-[transport]
-delay = 1
-[[disturbances]]
+DISTURBANCES = """[[disturbances]]
 step = 6
 pp = 2
 buffer = "output"
@@ -41,6 +28,7 @@ pp = 1
 buffer = "input"
 amount = 1.0
 """
+SCENARIO = cycle_toml("hand-made", [1, 2, 3], [4, 5, 6], 0.3, 1, head="seed = 1", tail=DISTURBANCES)
 
 
 pytestmark = pytest.mark.usefixtures("strict_rerun")

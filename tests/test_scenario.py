@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scenario_tables import procedure2_cycle
 from scipy import stats
 
 from swarmsim.errors import ScenarioError
@@ -60,32 +61,15 @@ def to_toml(table: dict[str, Any]) -> str:
 
 def paper_table() -> dict[str, Any]:
     """A valid scenario: the paper's case 2-3, written out by hand."""
-    return {
-        "name": "bad-case",
-        "description": "test scenario",
-        "steps": 300,
-        "seed": 1,
-        "factory": {
-            "topology": "cycle",
-            "size": 6,
-            "production_gain": 0.1,
-            "input_levels": [15, 40, 30, 10, 5, 2],
-            "output_levels": [27, 25, 2, 15, 30, 17],
-        },
-        "control": {
-            "law": "procedure2",
-            "normalizer": "arctan",
-            "gain": 0.75,
-            "delta": "min",
-            "nominal_delay": 5,
-        },
-        "transport": {"delay": 5},
-        "flows": [
-            {"pp": 1, "buffer": "input", "rate": 0.05},
-            {"pp": 6, "buffer": "output", "rate": -0.05},
-        ],
-        "disturbances": [{"step": 150, "pp": 4, "buffer": "output", "amount": -15.0}],
-    }
+    return procedure2_cycle(
+        "bad-case",
+        "test scenario",
+        300,
+        [15, 40, 30, 10, 5, 2],
+        [27, 25, 2, 15, 30, 17],
+        delay=5,
+        disturbance=(150, 4, -15.0),
+    )
 
 
 def graph_table(routes: list[list[int]], **factory: Any) -> dict[str, Any]:

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from scenario_tables import cycle_toml
 from scipy import stats
 
 from swarmsim.aggregate import simulate_aggregate
@@ -187,22 +188,15 @@ def test_dead_zone_override_and_the_verdict():
 def _toml(tmp_path, actuator_line: str, control_extra: str = "") -> str:
     path = tmp_path / "swarm.toml"
     path.write_text(
-        f"""name = "swarm"
-steps = 50
-[factory]
-topology = "cycle"
-size = 3
-production_gain = 0.1
-input_levels = [15, 40, 30]
-output_levels = [27, 25, 2]
-[control]
-law = "procedure1"
-gain = 0.75
-{control_extra}
-[transport]
-delay = 0
-{actuator_line}
-"""
+        cycle_toml(
+            "swarm",
+            [15, 40, 30],
+            [27, 25, 2],
+            0.75,
+            0,
+            control=control_extra,
+            transport=actuator_line,
+        )
     )
     return str(path)
 
