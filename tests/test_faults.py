@@ -10,6 +10,7 @@ this process. A few cases run by default; ``-m slow`` runs many more.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -17,6 +18,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -114,6 +116,17 @@ def wait_for_staging(proc: subprocess.Popen, parent: Path) -> bool:
     return True
 
 
+@contextlib.contextmanager
+def frozen(proc: subprocess.Popen) -> Iterator[None]:
+    """The run stopped (SIGSTOP) for the body, so that what the body sees of it (its lock, its
+    staging directory) is still so when the body signals it; continued (SIGCONT) after."""
+    proc.send_signal(signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        proc.send_signal(signal.SIGCONT)
+
+
 def stop_at_random(tmp_path, reference, name: str, seed: int, phase: str) -> str:
     """One case: NEW stopped by signal ``name`` at a random point of ``phase`` ("run":
     from its lock on, scaled by the whole run's duration; "writing": from its staging
@@ -127,9 +140,19 @@ def stop_at_random(tmp_path, reference, name: str, seed: int, phase: str) -> str
     if phase == "writing":
         wait_for_staging(proc, tmp_path)
     time.sleep(delay)
-    writing = any(p.name.endswith(".partial") for p in tmp_path.iterdir())  # staging exists
+    writing = sent = False
     if proc.poll() is None:
-        proc.send_signal(signal.SIGKILL if name == "SIGKILL" else STOPS[name][0])
+        with frozen(proc):
+            writing = any(p.name.endswith(".partial") for p in tmp_path.iterdir())  # staging
+            # Ctrl-C is the command's to answer while it runs: from its lock on, to its end
+            # (main() lets go of --out, then the interpreter's teardown takes seconds on a
+            # loaded machine, and a SIGINT there meets Python's default: exit -2). So SIGINT
+            # goes only to a run that still holds --out; seen with the run stopped, it is
+            # still so when the signal arrives. (SIGTERM is ignored after main(); SIGKILL
+            # kills whenever it comes.)
+            if name != "SIGINT" or (tmp_path / LOCK.format(out.name)).exists():
+                proc.send_signal(signal.SIGKILL if name == "SIGKILL" else STOPS[name][0])
+                sent = True
     code, err = finish(proc)
     after = snapshot(out)
     new_with_notes = {**new, "notes.txt": before["notes.txt"]}
@@ -145,7 +168,7 @@ def stop_at_random(tmp_path, reference, name: str, seed: int, phase: str) -> str
         assert err.count("\n") == 1 and "Traceback" not in err
         assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # staging removed
     next_run_succeeds(out)
-    when = "while writing" if writing else "while simulating"
+    when = "while writing" if writing else "while simulating" if sent else "not sent: past --out"
     print(f"fault: {name} {delay:.3f} s into {phase} ({when}): exit {code}, held {held}")
     return held
 
