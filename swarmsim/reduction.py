@@ -52,6 +52,7 @@ __all__ = [
     "merge_stats",
     "reduce_levels",
     "stats_frame",
+    "stream_reduce",
 ]
 
 #: Quantiles written to stats.parquet (columns q05, q50, q95).
@@ -526,6 +527,38 @@ class BlockReducer:
 
 #: Replicates per call when a chunk already in memory is reduced (several blocks at once).
 SLAB = 4 * BLOCK
+
+
+def stream_reduce(
+    scenario, first: int, count: int, seed: int | None, steps: int | None, progress=None,
+    threads: int | None = None,
+):  # fmt: skip
+    """``(ChunkStats, per-replicate metrics, design)`` of replicates ``first ..
+    first + count - 1`` of the aggregate model, streamed
+    (:func:`swarmsim.aggregate.stream_aggregate`): each batch of the step loop is reduced on
+    the thread that stepped it, its statistics into its block's slot and its thread's sketch,
+    its metrics (:class:`swarmsim.metrics.MetricSpec`, mass balance included) into its rows;
+    then it is dropped. The same figures, bit for bit, as :func:`reduce_levels` and
+    ``swarmsim.sweep.metrics.replicate_metrics`` of ``simulate_aggregate``'s levels, on any
+    number of ``threads`` (default numba's)."""
+    from swarmsim.aggregate import stream_aggregate
+    from swarmsim.metrics import MetricSpec
+
+    steps = scenario.steps if steps is None else int(steps)
+    spec = MetricSpec.for_scenario(scenario, steps)
+    values = spec.empty(count)
+    reducer = BlockReducer((steps + 1, scenario.factory.n_buffers), -(-count // BLOCK))
+
+    def on_batch(at: int, levels: np.ndarray, transit: np.ndarray) -> None:
+        i = at - first
+        reducer.add(i // BLOCK, levels)
+        spec.compute(levels, transit, values[i : i + levels.shape[0]])
+
+    run = stream_aggregate(
+        scenario, count, seed, steps, first_replicate=first, on_batch=on_batch,
+        progress=progress, threads=threads,
+    )  # fmt: skip
+    return reducer.result(), spec.frame(values, first), run.design
 
 
 def reduce_levels(levels: np.ndarray, threads: int | None = None) -> ChunkStats:

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from swarmsim.aggregate import simulate_aggregate
 from swarmsim.cli import run_reduce
 from swarmsim.cli.main import main
 from swarmsim.reduction import (
@@ -24,8 +25,11 @@ from swarmsim.reduction import (
     merge_stats,
     reduce_levels,
     stats_frame,
+    stream_reduce,
 )
+from swarmsim.scenario import load_scenario
 from swarmsim.sweep import make_sweep, run_sweep
+from swarmsim.sweep.metrics import replicate_metrics
 
 EPS = np.finfo(np.float64).eps
 
@@ -196,6 +200,23 @@ def test_blocks_from_several_threads_in_any_order_give_the_chunk_statistics():
     _same_bits(merge_stats([reduce_levels(x, 1)]), merge_stats([red.result()]))
     with pytest.raises(ValueError, match="missing"):
         BlockReducer(x.shape[1:], 2).result()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_streamed_statistics_and_metrics_are_those_of_the_full_levels(threads):
+    """stream_reduce (batches reduced on the step loop's threads) against reduce_levels and
+    replicate_metrics of simulate_aggregate's full arrays: the same bits."""
+    sc = load_scenario("paper/case-2-2")
+    first, count = 70, 150  # a start off the block grid, a short last batch
+    stats, per, design = stream_reduce(sc, first, count, 3, 60, threads=threads)
+    res = simulate_aggregate(sc, count, 3, 60, detail=(), first_replicate=first)
+    _same_bits(merge_stats([reduce_levels(res.levels)]), merge_stats([stats]))
+    want = replicate_metrics(sc, res.levels, res.mass_balance_error(), first)
+    assert list(per.columns) == list(want.columns)
+    for col in want.columns:
+        np.testing.assert_array_equal(per[col].to_numpy(), want[col].to_numpy(), err_msg=col)
+    assert per.attrs["horizons"] == want.attrs["horizons"]
+    assert design.to_dict() == res.design.to_dict()
 
 
 def test_run_reduce_writes_the_statistics_of_the_full_run(tmp_path, monkeypatch):

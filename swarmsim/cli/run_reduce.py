@@ -1,12 +1,13 @@
 """``swarmsim run --reduce``: per-step statistics over replicates instead of trajectories.
 
-The replicates are simulated in chunks of :data:`REDUCE_CHUNK` (``first_replicate``); each
-chunk is reduced block by block (:class:`swarmsim.reduction.BlockReducer`: mean and M2 per
-block of 64 replicates, a quantile sketch per thread) and to its per-replicate metrics, then
-dropped: memory holds one chunk, the sketch and the merge tree, whatever the number of
-replicates. The results directory holds ``stats.parquet`` (step, pp, buffer, mean, std, q05,
-q50, q95), ``metrics.parquet`` (one row per replicate), ``summary.json`` and
-``scenario.toml``.
+The replicates are streamed in chunks of :data:`REDUCE_CHUNK`
+(:func:`swarmsim.reduction.stream_reduce`): each batch of 64 replicates of the step loop is
+reduced on the thread that stepped it (mean and M2 into the batch's slot, values into the
+thread's quantile sketch, per-replicate metrics into the batch's rows) and dropped, so no
+chunk of trajectories is ever held: memory holds the sketches, the chunk's per-block slots
+and the merge tree, whatever the number of replicates. The results directory holds
+``stats.parquet`` (step, pp, buffer, mean, std, q05, q50, q95), ``metrics.parquet`` (one row
+per replicate), ``summary.json`` and ``scenario.toml``.
 """
 
 from __future__ import annotations
@@ -24,45 +25,27 @@ from swarmsim.io import write_json, write_parquet, write_text
 
 __all__ = ["REDUCE_CHUNK", "reduce_replicates", "run_reduced"]
 
-#: Replicates simulated and reduced at a time: 1,024 x 301 steps x 12 buffers of float64 is
-#: 30 MB for the paper's cycle. A multiple of the reduction's block (64 replicates), so the
-#: merged statistics are those of any other such chunking, bit for bit; fixed (not chosen
-#: from the machine) so that they depend only on seed and replicates.
-REDUCE_CHUNK = 1024
-
-
-def _reduce_chunk(scenario, first: int, count: int, seed: int, steps: int, side, progress):
-    """``(ChunkStats, per-replicate metrics, design)`` of replicates ``first ..
-    first + count - 1``. The metrics run on the ``side`` thread while the statistics are
-    computed on numba's threads (both release the GIL)."""
-    from swarmsim.aggregate import simulate_aggregate
-    from swarmsim.reduction import reduce_levels
-    from swarmsim.sweep.metrics import replicate_metrics
-
-    res = simulate_aggregate(
-        scenario, count, seed, steps, detail=(), first_replicate=first, progress=progress
-    )
-    per = side.submit(replicate_metrics, scenario, res.levels, res.mass_balance_error(), first)
-    stats = reduce_levels(res.levels)
-    return stats, per.result(), res.design
+#: Replicates streamed per call of the step loop (their per-block means and M2, 58 kB per
+#: block of 64 for the paper's cycle, are held until the chunk ends). A multiple of the
+#: reduction's block (64 replicates), so the merged statistics are those of any other such
+#: chunking, bit for bit; fixed (not chosen from the machine) so that they depend only on
+#: seed and replicates.
+REDUCE_CHUNK = 8192
 
 
 def reduce_replicates(scenario, replicates: int, seed: int, steps: int, progress=None):
     """``(stats, per-replicate metrics, design)`` of replicates ``0 .. replicates-1``,
     simulated and reduced chunk by chunk (``swarmsim run --reduce`` without the files)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from swarmsim.reduction import StatsAccumulator
+    from swarmsim.reduction import StatsAccumulator, stream_reduce
 
     acc = StatsAccumulator()
     metrics = []
     design = None
-    with ThreadPoolExecutor(1) as side:
-        for k, first in enumerate(range(0, replicates, REDUCE_CHUNK)):
-            count = min(REDUCE_CHUNK, replicates - first)
-            stats, per, design = _reduce_chunk(scenario, first, count, seed, steps, side, progress)
-            acc.add(k, stats)
-            metrics.append(per)
+    for k, first in enumerate(range(0, replicates, REDUCE_CHUNK)):
+        count = min(REDUCE_CHUNK, replicates - first)
+        stats, per, design = stream_reduce(scenario, first, count, seed, steps, progress)
+        acc.add(k, stats)
+        metrics.append(per)
     return acc.result(), pd.concat(metrics, ignore_index=True), design
 
 

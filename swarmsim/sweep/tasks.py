@@ -74,6 +74,16 @@ def run_task(task: Task) -> ChunkOutput:
     t0 = time.perf_counter()
     _set_threads(task.threads)
     scenario = parse_scenario(task.table, task.source)
+    if task.model == "aggregate" and task.reduce:
+        from swarmsim.reduction import stream_reduce
+
+        # streamed: statistics and metrics batch by batch, no chunk of trajectories held
+        stats, metrics, design = stream_reduce(
+            scenario, task.first, task.count, task.seed, task.steps
+        )
+        out = ChunkOutput(task.point, task.chunk, task.first, metrics, design=design, stats=stats)
+        out.wall_s = time.perf_counter() - t0
+        return out
     if task.model == "aggregate":
         from swarmsim.aggregate import simulate_aggregate
 
