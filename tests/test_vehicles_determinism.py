@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -91,7 +92,14 @@ def test_this_process_and_the_pool_share_a_run_bit_for_bit(scenario, tmp_path, m
     kw = dict(replicates=20, seed=15, steps=120, detail=(2, 21), first_replicate=2)
     one = simulate_vehicles(scenario, **kw)
     monkeypatch.setattr(simulate_module, "share_range", marked)
-    two = simulate_vehicles(scenario, workers=2, **kw)
+    seen: list[tuple[int, int]] = []
+
+    def progress(k: int) -> None:  # called on this thread, as the run goes
+        seen.append((k, threading.get_ident()))
+
+    two = simulate_vehicles(scenario, workers=2, progress=progress, **kw)
+    assert sum(k for k, _ in seen) == 20 * 120
+    assert {ident for _, ident in seen} == {threading.get_ident()}
     assert sorted(where) == list(range(2, 22))
     here = {r for r, pid in where.items() if pid == os.getpid()}
     assert here and len(here) < 20  # both took part; this process from the end
