@@ -437,11 +437,21 @@ def _parse_delays(
 
 
 def _parse_delay_law(ctx: Checker, key: str, delay: dict[str, Any]) -> DelayLaw:
-    """The law of ``transport.delay = {per = ..., distribution = ..., min, max, mean}``:
+    """The law of ``transport.delay = {per = ..., distribution = ..., min, max, mean}``
+    (:func:`parse_delay_law` once its keys are checked)."""
+    ctx.check_keys(key, delay, _DELAY_RANGE_KEYS, required=("min", "per"))
+    return parse_delay_law(ctx, key, delay)
+
+
+def parse_delay_law(ctx: Checker, key: str, delay: Mapping[str, Any]) -> DelayLaw:
+    """The law of a table ``{distribution = ..., min, max, mean}`` at ``key`` (steps):
     ``uniform`` (the default) needs ``min`` and ``max``; ``geometric`` needs ``min`` and
     ``mean`` and takes ``max`` (default: where the untruncated tail is below
-    DEFAULT_TAIL_MASS), see :mod:`swarmsim.scenario.delay_law`."""
-    ctx.check_keys(key, delay, _DELAY_RANGE_KEYS, required=("min", "per"))
+    DEFAULT_TAIL_MASS), see :mod:`swarmsim.scenario.delay_law`. Errors name ``key``'s
+    fields; the caller checks which other keys the table may hold (``transport.delay``:
+    ``per``; ``vehicles.transit``: ``model``)."""
+    if "min" not in delay:
+        ctx.fail(f"{key}.min", MISSING, f"required key in [{key}]")
     distribution = ctx.choice(
         f"{key}.distribution", delay.get("distribution", "uniform"), DISTRIBUTIONS
     )
@@ -458,7 +468,7 @@ def _parse_delay_law(ctx: Checker, key: str, delay: dict[str, Any]) -> DelayLaw:
             ctx.fail(f"{key}.max", MISSING, 'required with distribution = "uniform"')
         high = _delay_int(ctx, f"{key}.max", delay["max"])
         if low > high:
-            ctx.fail(f"{key}.max", high, f"an integer >= transport.delay.min = {low}")
+            ctx.fail(f"{key}.max", high, f"an integer >= {key}.min = {low}")
         return DelayLaw.uniform(low, high)
     if "mean" not in delay:
         ctx.fail(
@@ -470,7 +480,7 @@ def _parse_delay_law(ctx: Checker, key: str, delay: dict[str, Any]) -> DelayLaw:
     if "max" in delay:
         high = _delay_int(ctx, f"{key}.max", delay["max"])
         if high < low:
-            ctx.fail(f"{key}.max", high, f"an integer >= transport.delay.min = {low}")
+            ctx.fail(f"{key}.max", high, f"an integer >= {key}.min = {low}")
         if mean > low and not high > 2 * mean - low:
             # the geometric's mean lies below the midpoint of min..max (uniform at q = 1)
             ctx.fail(
@@ -486,7 +496,7 @@ def _parse_delay_law(ctx: Checker, key: str, delay: dict[str, Any]) -> DelayLaw:
                 f"{key}.mean",
                 delay["mean"],
                 f"a mean whose default max (tail above it <= {DEFAULT_TAIL_MASS:g}) is at most "
-                f"{MAX_DELAY:,} steps (it would be {high:,}); give transport.delay.max",
+                f"{MAX_DELAY:,} steps (it would be {high:,}); give {key}.max",
             )
     return DelayLaw.geometric(low, mean, high)
 

@@ -12,6 +12,8 @@ Keys (all optional; defaults in brackets, see ``docs/vehicles.md``)::
                 {model = "fixed", steps = 5}  (or a list per route)
                 {model = "route", min = 8, max = 12}        integer range, drawn once per route
                 {model = "trip",  min = 8, max = 12}        integer range, drawn per trip
+                {model = "trip", distribution = "geometric", min = 2, mean = 10[, max]}
+                                                            shifted geometric per trip
                 {model = "distance", jitter = 0.1}          layout distance / speed, lognormal jitter
     breakdowns = false | {mtbf = steps >= 1, mttr = steps > 0}              [false]
                  | {rate = failures per step in (0, 1], mttr = steps > 0}
@@ -33,6 +35,7 @@ import numpy as np
 
 from swarmsim.errors import ScenarioError
 from swarmsim.factory.factory import Factory
+from swarmsim.scenario.delay_law import DelayLaw
 from swarmsim.scenario.limits import MIN_POSITION_INTERVAL
 
 __all__ = ["DISPATCH", "MODES", "TRANSIT_MODELS", "Breakdowns", "TransitSpec", "VehicleConfig"]
@@ -67,7 +70,7 @@ _KEYS = (
 _TRANSIT_KEYS = {
     "fixed": ("model", "steps"),
     "route": ("model", "min", "max"),
-    "trip": ("model", "min", "max"),
+    "trip": ("model", "min", "max", "distribution", "mean"),
     "distance": ("model", "jitter"),
     "transport": ("model",),
 }
@@ -79,7 +82,8 @@ class TransitSpec:
 
     ``model`` is one of :data:`TRANSIT_MODELS`; ``steps`` is ``(M,)`` for ``fixed``;
     ``low``/``high`` the inclusive integer range of ``route`` and ``trip``; ``jitter`` the
-    sigma of the lognormal factor of ``distance`` (median 1).
+    sigma of the lognormal factor of ``distance`` (median 1); ``law`` the per-trip law of
+    ``trip`` when the table names a ``distribution`` (None: uniform on ``low..high``).
     """
 
     model: str = "transport"
@@ -87,6 +91,7 @@ class TransitSpec:
     low: int = 0
     high: int = 0
     jitter: float = 0.0
+    law: DelayLaw | None = None
 
 
 @dataclass(frozen=True)
@@ -246,6 +251,8 @@ class VehicleConfig:
             transit["steps"] = t.steps.tolist()
         elif t.model in ("route", "trip"):
             transit.update(min=t.low, max=t.high)
+            if t.law is not None:
+                transit.update(t.law.to_dict())
         elif t.model == "distance":
             transit["jitter"] = t.jitter
 
@@ -379,6 +386,13 @@ class _Validator:
                 steps = [self._steps(f"transit.steps[{k + 1}]", x) for k, x in enumerate(raw)]
                 return TransitSpec("fixed", steps=np.array(steps, dtype=np.int64))
             return TransitSpec("fixed", steps=np.full(m, self._steps("transit.steps", raw)))
+        if model == "trip" and ("distribution" in value or "mean" in value):
+            # the law of transport.delay = {per = "trip", ...}, checked the same way
+            from swarmsim.scenario.checks import Checker
+            from swarmsim.scenario.loader import parse_delay_law
+
+            law = parse_delay_law(Checker(self.source), "vehicles.transit", value)
+            return TransitSpec("trip", low=law.low, high=law.high, law=law)
         if model in ("route", "trip"):
             for k in ("min", "max"):
                 if k not in value:

@@ -9,8 +9,9 @@ the delay ``d`` of (34) (the unit first shows in ``x(t + d + 1)``). Models
   anew per trip from the scenario's law, uniform or shifted geometric on ``[min, max]``, by
   the same :meth:`~swarmsim.scenario.delay_law.DelayLaw.draw` as the aggregate model);
 * ``fixed``: given steps per route; ``route``: an integer in ``[min, max]`` drawn once per
-  route from the scenario seed (the same for every replicate); ``trip``: an integer in
-  ``[min, max]`` drawn for every trip;
+  route from the scenario seed (the same for every replicate); ``trip``: an integer drawn
+  for every trip, uniform on ``[min, max]`` or from a ``distribution = "geometric"`` law
+  (``min``, ``mean``, optional ``max``) as in ``[transport]``, by the same ``DelayLaw.draw``;
 * ``distance``: ``|pos(s) - pos(d)| / speed`` times a lognormal factor ``exp(sigma Z)``
   (median 1), a real number of steps.
 
@@ -71,7 +72,7 @@ class TransitModel:
         elif spec.model == "route":
             self.fixed_steps = route_transit_draw(scenario, spec.low, spec.high)
         elif spec.model == "trip":
-            self._per_trip = DelayLaw.uniform(spec.low, spec.high)
+            self._per_trip = spec.law or DelayLaw.uniform(spec.low, spec.high)
         else:
             f = scenario.factory
             gap = f.positions[f.route_dest] - f.positions[f.route_source]
