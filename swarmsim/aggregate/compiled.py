@@ -116,11 +116,21 @@ class _Batches:
             transit_out[:, 0] = 0.0
             return
         block = self.block
-        xi = np.repeat(self.x0i[None], count, axis=0)
-        xo = np.repeat(self.x0o[None], count, axis=0)
-        ring = np.zeros((count, kern.ring_len, n))
+        # the batch's replicates innermost (see swarmsim.aggregate.kernel), or outermost for
+        # a batch of a few (its run_rows)
+        rows = count < kmod.ROW_LANES
+        step_loop = kmod.run_rows if rows else kmod.run_block
+        if rows:
+            xi = np.repeat(self.x0i[None], count, axis=0)
+            xo = np.repeat(self.x0o[None], count, axis=0)
+            ring = np.zeros((count, kern.ring_len, n))
+            hist_i = np.zeros((count, n, self.hist_len))
+        else:
+            xi = np.repeat(self.x0i[:, None], count, axis=1)
+            xo = np.repeat(self.x0o[:, None], count, axis=1)
+            ring = np.zeros((kern.ring_len, n, count))
+            hist_i = np.zeros((n, self.hist_len, count))
         transit = np.zeros(count)
-        hist_i = np.zeros((count, n, self.hist_len))
         hist_o = np.zeros_like(hist_i)
         uni = np.empty((count, block, m), dtype=np.float32)
         dly = (
@@ -137,7 +147,7 @@ class _Batches:
                     dly[j, :nb] = kern.delay_law.draw(st["delay"], (nb, m))
             for b0 in range(0, nb, self.step):
                 b1 = min(nb, b0 + self.step)
-                kmod.run_block(
+                step_loop(
                     t, b0, b1, xi, xo, ring, transit, hist_i, hist_o, uni, dly,
                     kern.src, kern.dst, kern.delays, kern.trip_delays, self.h, self.gain,
                     self.delta, kern.norm_kind, kern.theta_max, kern.vehicles,
