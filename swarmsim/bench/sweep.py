@@ -14,9 +14,10 @@ beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end 
   whole commands: ``swarmsim sweep`` of 4 points x R/4 on the default pool, ``swarmsim run
   --reduce``), R = 10^5: at R = 10^4 the reduced run takes well under two seconds and the
   start of the pool's worker processes, not the sweep's throughput, made the figure;
-* the vehicle level on 2 worker processes against 1, R = 800 replicates of 300 steps (about
-  ten seconds on one worker; with R = 8, a fraction of a second of work, the pool's start
-  was most of the 2-worker run and the figure measured that instead of the parallel run);
+* the vehicle level with ``workers = 2`` (this process and one pool worker) against 1,
+  R = 800 replicates of 300 steps (about ten seconds on one worker; with R = 8, a fraction
+  of a second of work, the pool's start was most of the 2-worker run and the figure
+  measured that instead of the parallel run);
 * peak memory of 100,000 reduced replicates of case 2-3.
 
 Throughput is in buffer-steps per second, ``R x T x 2N / wall``.
