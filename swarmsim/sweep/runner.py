@@ -14,18 +14,25 @@ from collections.abc import Iterator
 from concurrent.futures import Executor, Future, as_completed
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
-from swarmsim.reduction import LevelStats, StatsAccumulator, stats_frame
 from swarmsim.sweep import executors as ex
-from swarmsim.sweep.metrics import ensemble_row
 from swarmsim.sweep.overrides import split_key
 from swarmsim.sweep.spec import Point, SweepSpec
 from swarmsim.sweep.store import SweepStore
 from swarmsim.sweep.tasks import ChunkOutput, Task, run_task
+
+if TYPE_CHECKING:
+    from swarmsim.reduction import LevelStats, StatsAccumulator
+
+# The merging and the points' rows (swarmsim.reduction, swarmsim.sweep.metrics: numba and
+# scipy.stats) are imported where they are used, in this process only: the pool's forkserver
+# preloads this package (swarmsim.processes.PRELOAD), and every import at the top of this
+# module lengthens its start, which comes after this process's own imports and before any
+# task runs.
 
 __all__ = ["open_executor", "run_sweep"]
 
@@ -149,6 +156,8 @@ def _run(
     n_chunks = len(spec.chunks())
     from tqdm import tqdm
 
+    from swarmsim.reduction import StatsAccumulator
+
     bar = tqdm(
         total=len(todo) * spec.replicates,
         desc=f"sweep {Path(spec.source).stem}",
@@ -223,6 +232,9 @@ def _finish_point(
     stats: LevelStats | None = None,
 ) -> None:
     """Assemble a point from its chunks (in replicate order) and write its directory."""
+    from swarmsim.reduction import stats_frame
+    from swarmsim.sweep.metrics import ensemble_row
+
     scenario = point.scenario
     metrics = pd.concat([o.metrics for o in outs], ignore_index=True)
     summary: dict[str, Any] = {

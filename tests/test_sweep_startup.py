@@ -1,0 +1,43 @@
+"""What a sweep imports before its first task runs (issue 10, item 8: a sweep's throughput
+against one run's). The pool's forkserver imports :data:`swarmsim.processes.PRELOAD` after
+the parent's own imports and before any worker starts, so both stay free of what only the
+parent needs later (scipy.stats for the points' confidence intervals). The time itself is
+measured by ``swarmsim bench --suite sweep``, never here."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from swarmsim.processes import PRELOAD
+
+
+def _imported(modules: list[str], probe: str) -> bool:
+    """Whether importing ``modules`` in a fresh interpreter imports ``probe``."""
+    code = (
+        "import importlib, sys\n"
+        f"for m in {modules!r}:\n"
+        "    importlib.import_module(m)\n"
+        f"print({probe!r} in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip().splitlines()[-1] == "True"
+
+
+@pytest.mark.parametrize(
+    "modules",
+    [
+        [m for m in PRELOAD if m != "__main__"],  # the forkserver, before it forks a worker
+        ["swarmsim.sweep"],  # the parent, before it starts the pool
+    ],
+)
+def test_the_pool_start_does_not_wait_for_scipy_stats(modules):
+    assert not _imported(modules, "scipy.stats")
+
+
+def test_the_probe_sees_scipy_stats():
+    """The check above can fail: the points' rows need scipy.stats, and import it."""
+    assert _imported(["swarmsim.sweep", "swarmsim.estimates"], "scipy.stats")
