@@ -41,3 +41,21 @@ def test_the_pool_start_does_not_wait_for_scipy_stats(modules):
 def test_the_probe_sees_scipy_stats():
     """The check above can fail: the points' rows need scipy.stats, and import it."""
     assert _imported(["swarmsim.sweep", "swarmsim.estimates"], "scipy.stats")
+
+
+def test_a_reduced_task_imports_no_scipy_stats():
+    """A worker's first reduced task (streamed statistics and metrics) needs no scipy.stats:
+    only this process's points table does."""
+    code = (
+        "import sys\n"
+        "from swarmsim.sweep.runner import _tasks\n"
+        "from swarmsim.sweep.tasks import run_task\n"
+        "from swarmsim.sweep.spec import make_sweep\n"
+        "spec = make_sweep({'scenario': 'paper/case-2-2', 'replicates': 3, 'steps': 5,"
+        " 'reduce': True}, '<test>')\n"
+        "out = run_task(_tasks(spec, spec.points[0], 1)[0])\n"
+        "print(out.metrics.shape[0], 'scipy.stats' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["3", "False"]

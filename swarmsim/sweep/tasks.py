@@ -69,8 +69,6 @@ def _set_threads(threads: int | None) -> None:
 
 def run_task(task: Task) -> ChunkOutput:
     """Simulate the task's replicates and return their metrics and results."""
-    from swarmsim.sweep.metrics import replicate_metrics
-
     t0 = time.perf_counter()
     _set_threads(task.threads)
     scenario = parse_scenario(task.table, task.source)
@@ -84,6 +82,10 @@ def run_task(task: Task) -> ChunkOutput:
         out = ChunkOutput(task.point, task.chunk, task.first, metrics, design=design, stats=stats)
         out.wall_s = time.perf_counter() - t0
         return out
+    # here, not above: a reduced task's worker then imports no scipy.stats (which
+    # swarmsim.sweep.metrics brings for the points' intervals: 0.7 s of CPU, loaded machine)
+    from swarmsim.sweep.metrics import replicate_metrics
+
     if task.model == "aggregate":
         from swarmsim.aggregate import simulate_aggregate
 
