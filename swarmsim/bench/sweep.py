@@ -8,8 +8,8 @@ beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end 
 (:mod:`swarmsim.bench.aggregate`), which carries item 8's target; it is not measured twice.
 
 * reduced: case 2-2, R = 10^4, through ``run --reduce``'s pipeline
-  (:func:`swarmsim.cli.run_reduce.reduce_replicates`: chunks simulated, reduced to per-step
-  statistics and per-replicate metrics, dropped), beside the same chunks only simulated;
+  (:func:`swarmsim.cli.run_reduce.reduce_replicates`: batches streamed, reduced to per-step
+  statistics and per-replicate metrics, dropped), beside the same replicates only streamed;
 * a sweep's throughput against one run of the same total replicates (both reduced, both
   whole commands: ``swarmsim sweep`` of 4 points x R/4 on the default pool, ``swarmsim run
   --reduce``), R = 10^5: at R = 10^4 the reduced run takes well under two seconds and the
@@ -78,10 +78,13 @@ def _command(args: list[str]) -> dict:
 
 
 def _reduced(reps: int, repeats: int) -> dict:
+    """The reduced pipeline against the same replicates streamed with nothing done to them
+    (``stream_aggregate`` with a callback that returns at once): the difference is what the
+    statistics and the metrics cost."""
     code = f"""
 import json, statistics, time
-from swarmsim.aggregate import simulate_aggregate
-from swarmsim.cli.run_reduce import REDUCE_CHUNK, reduce_replicates
+from swarmsim.aggregate import stream_aggregate
+from swarmsim.cli.run_reduce import reduce_replicates
 from swarmsim.scenario import load_scenario
 sc = load_scenario("paper/case-2-2")
 reduce_replicates(sc, {reps}, 1, None)  # imports (scipy.stats), kernels, the merge, memory
@@ -91,9 +94,7 @@ for _ in range({repeats}):
     reduce_replicates(sc, {reps}, 1, None)
     walls.append(time.perf_counter() - t)
     t = time.perf_counter()
-    for first in range(0, {reps}, REDUCE_CHUNK):
-        simulate_aggregate(sc, min(REDUCE_CHUNK, {reps} - first), 1, None, detail=(),
-                           first_replicate=first)
+    stream_aggregate(sc, {reps}, 1, None, on_batch=lambda first, levels, transit: None)
     sims.append(time.perf_counter() - t)
 print(json.dumps({{"wall_s": statistics.median(walls), "sim_s": statistics.median(sims),
                   "work": {reps} * sc.steps * sc.factory.n_buffers}}))
@@ -135,8 +136,8 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         "reduced",
         r_rate >= TARGETS["reduced"],
         f"run --reduce's pipeline {red['wall_s']:.2f} s (statistics and metrics beside the "
-        f"simulation; median of {1 if quick else REPEATS}); the same chunks simulated alone "
-        f"{red['sim_s']:.2f} s",
+        f"simulation; median of {1 if quick else REPEATS}); the same replicates streamed "
+        f"alone {red['sim_s']:.2f} s",
     )
     sweep_reps = 4_000 if quick else 100_000
     with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
