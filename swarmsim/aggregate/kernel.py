@@ -41,37 +41,48 @@ ROW_LANES = 8
 CHUNK_VALUES = 16_384
 
 
-def _compile(laws_digest: str):
-    """The step loop, compiled and cached; its cache entry is keyed on ``laws_digest`` (a
-    closure variable), so an edit of a law recompiles it."""
+# A compiled function's cache entry is keyed on its closure's values, pickled. Only values
+# that pickle the same in every process may be closed over: a numba dispatcher pickles with
+# an id drawn afresh in each process, so a function closing over one missed the cache in
+# every new process and was compiled again (about 6 s for the compensated loop), adding a
+# new entry each time. The compiled functions below close over the laws' digest and
+# constants only, and call each other through module globals.
 
-    def _route_loop(kind: int, single: bool):
-        """One route's guidance and actuator draw for every replicate of the batch, with the
-        normalizer's code ``kind`` (-1: the one passed at run time) and K = 1 (``single``)
-        as constants of the compiled loop. One law call per compiled function: numba's
-        inlining of a function with a loop at several call sites of one function breaks
-        its variables' scopes (the swarm draw came out wrong)."""
 
-        @njit(cache=True, nogil=True, error_model="numpy")
-        def loop(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles):
-            if len(laws_digest) == 0:  # never: the digest keys this function's cache too
-                return
-            code = norm_kind if kind < 0 else kind
-            count = 1 if single else vehicles
-            for r in range(w.shape[1]):
-                u = guidance(sy_o[s, r] - sy_i[d, r], g, dz, code, theta_max)
-                uc[e, r] = u
-                ua[e, r] = swarm_draw(u, w[e, r], count)
-
-        return loop
-
-    arctan_k1 = _route_loop(ARCTAN, True)
-    linear_k1 = _route_loop(LINEAR, True)
-    tanh_k1 = _route_loop(TANH, True)
-    any_law = _route_loop(-1, False)
+def _route_loop(kind: int, single: bool, laws_digest: str):
+    """One route's guidance and actuator draw for every replicate of the batch, with the
+    normalizer's code ``kind`` (-1: the one passed at run time) and K = 1 (``single``) as
+    constants of the compiled loop; cached, keyed on ``laws_digest`` (so an edit of a law
+    recompiles it). One law call per compiled function: numba's inlining of a function with
+    a loop at several call sites of one function breaks its variables' scopes (the swarm
+    draw came out wrong)."""
 
     @njit(cache=True, nogil=True, error_model="numpy")
-    def _routes(sy_i, sy_o, w, uc, ua, src, dst, gain, delta, norm_kind, theta_max, vehicles):
+    def loop(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles):
+        if len(laws_digest) == 0:  # never: the digest keys this function's cache too
+            return
+        code = norm_kind if kind < 0 else kind
+        count = 1 if single else vehicles
+        for r in range(w.shape[1]):
+            u = guidance(sy_o[s, r] - sy_i[d, r], g, dz, code, theta_max)
+            uc[e, r] = u
+            ua[e, r] = swarm_draw(u, w[e, r], count)
+
+    return loop
+
+
+_arctan_k1 = _route_loop(ARCTAN, True, LAWS_DIGEST)
+_linear_k1 = _route_loop(LINEAR, True, LAWS_DIGEST)
+_tanh_k1 = _route_loop(TANH, True, LAWS_DIGEST)
+_any_law = _route_loop(-1, False, LAWS_DIGEST)
+
+
+def _compile_routes(laws_digest: str):
+    """:func:`_routes`, cached and keyed on ``laws_digest`` (it links the route loops' code,
+    so an edit of a law must recompile it as well)."""
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def routes(sy_i, sy_o, w, uc, ua, src, dst, gain, delta, norm_kind, theta_max, vehicles):
         """Guidance and actuator draw of every route for every replicate of the batch:
         ``uc[e, r]``, ``ua[e, r]`` from the signals ``sy_i, sy_o`` (N, b) and the uniforms
         ``w`` (M, b). Each loop over replicates is one law's straight-line code."""
@@ -81,13 +92,23 @@ def _compile(laws_digest: str):
         for e in range(src.shape[0]):
             s, d, g, dz = src[e], dst[e], gain[e], delta[e]
             if single and norm_kind == ARCTAN:
-                arctan_k1(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles)
+                _arctan_k1(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles)
             elif single and norm_kind == LINEAR:
-                linear_k1(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles)
+                _linear_k1(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles)
             elif single and norm_kind == TANH:
-                tanh_k1(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles)
+                _tanh_k1(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles)
             else:
-                any_law(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles)
+                _any_law(sy_i, sy_o, w, uc, ua, e, s, d, g, dz, norm_kind, theta_max, vehicles)
+
+    return routes
+
+
+_routes = _compile_routes(LAWS_DIGEST)
+
+
+def _compile(laws_digest: str):
+    """The step loops, compiled and cached; their cache entries are keyed on ``laws_digest``
+    (a closure variable), so an edit of a law recompiles them."""
 
     @njit(cache=True, nogil=True)
     def run_rows(
