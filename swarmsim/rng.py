@@ -143,20 +143,43 @@ def replicate_streams(
     Stream ``names[k]`` of replicate ``r`` comes from child ``k`` of replicate ``r``'s child
     of ``SeedSequence(seed)``, so adding a stream name at the end never changes the others.
     """
-    first, replicates, seed, k = int(first), int(replicates), int(seed), len(names)
-    if first + replicates > _MASK32:
-        raise ValueError(f"replicates {first} .. {first + replicates - 1}: indices must be < 2**32")
-    reps = np.repeat(np.arange(first, first + replicates, dtype=np.int64), k)
-    keys = np.stack([reps, np.tile(np.arange(k, dtype=np.int64), replicates)], axis=1)
-    states = child_states(seed, keys)
-    pcg, gen = np.random.PCG64, np.random.Generator
-    streams = []
-    for j, r in enumerate(range(first, first + replicates)):
-        row = j * k
-        streams.append(
-            {n: gen(pcg(ChildSeed(seed, (r, i), states[row + i]))) for i, n in enumerate(names)}
-        )
-    return streams
+    return ReplicateSeeds(seed, replicates, names, first=first).streams(0, replicates)
+
+
+class ReplicateSeeds:
+    """The PCG64 seed states of replicates ``first .. first+replicates-1`` (every stream of
+    :func:`replicate_streams`), computed at once; :meth:`streams` makes the generators of a
+    range of them. A run that steps its replicates batch by batch on several threads makes
+    each batch's generators on that batch's thread, when it needs them: hashing the seeds of
+    every replicate at once costs a few milliseconds at R = 10^4 where hashing them batch by
+    batch cost 60 (NumPy's per-call overhead), while making every generator up front cost
+    0.05-0.2 s on one thread (the cyclic garbage collector's passes over 10^4 new objects)."""
+
+    def __init__(self, seed: int, replicates: int, names: Sequence[str], *, first: int = 0):
+        first, replicates, seed = int(first), int(replicates), int(seed)
+        if first + replicates > _MASK32:
+            raise ValueError(
+                f"replicates {first} .. {first + replicates - 1}: indices must be < 2**32"
+            )
+        k = len(names)
+        reps = np.repeat(np.arange(first, first + replicates, dtype=np.int64), k)
+        keys = np.stack([reps, np.tile(np.arange(k, dtype=np.int64), replicates)], axis=1)
+        self.seed, self.first, self.names = seed, first, tuple(names)
+        self.states = child_states(seed, keys)
+
+    def streams(self, a: int, count: int) -> list[dict[str, np.random.Generator]]:
+        """The generators of replicates ``first + a .. first + a + count - 1``."""
+        pcg, gen, k = np.random.PCG64, np.random.Generator, len(self.names)
+        out = []
+        for j in range(a, a + count):
+            row, r = j * k, self.first + j
+            out.append(
+                {
+                    n: gen(pcg(ChildSeed(self.seed, (r, i), self.states[row + i])))
+                    for i, n in enumerate(self.names)
+                }
+            )
+        return out
 
 
 def scenario_stream(seed: int, purpose: str) -> np.random.Generator:

@@ -172,11 +172,20 @@ def _run_all(work: Callable, items: list, threads: int) -> None:
                 pass
 
 
-def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress, threads=None):
+def simulate_compiled(
+    kern, scenario, make_streams, replicates, detail, u_c, u_a, progress, threads=None
+):
     """Compiled backend: :func:`swarmsim.aggregate.kernel.run_block` over batches of replicates
     on ``threads`` threads (default numba's thread count, which sweep workers set to their
-    share of the cores)."""
-    n, steps, r = kern.n, kern.steps, len(streams)
+    share of the cores).
+
+    ``make_streams(a, count)``: the generators of the chunk's replicates ``a .. a + count - 1``
+    (numbered from 0), made per batch on its thread: seeding then runs on every core beside
+    the steps, and the run never holds every replicate's generators at once (at R = 10^4,
+    making them all first took 0.05-0.2 s on one thread, the cyclic garbage collector's
+    passes over the new objects most of it).
+    """
+    n, steps, r = kern.n, kern.steps, int(replicates)
     threads = thread_count(threads, r)
     batches = _batches(r, threads)
     run = _Batches(kern, scenario, batches[0][1] - batches[0][0], r, progress)
@@ -189,7 +198,8 @@ def simulate_compiled(kern, scenario, streams, detail, u_c, u_a, progress, threa
 
     def run_batch(bounds: tuple[int, int]) -> None:
         a, b = bounds
-        run.run(streams[a:b], levels[a:b], transit_out[a:b], detail_row[a:b], u_c, u_a)
+        streams = make_streams(a, b - a)
+        run.run(streams, levels[a:b], transit_out[a:b], detail_row[a:b], u_c, u_a)
 
     _run_all(run_batch, batches, threads)
     return levels, transit_out

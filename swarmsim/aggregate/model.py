@@ -30,7 +30,7 @@ from swarmsim.aggregate.compiled import simulate_compiled, stream_compiled
 from swarmsim.aggregate.plan import StepPlan
 from swarmsim.aggregate.reference import simulate_numpy
 from swarmsim.aggregate.result import AggregateResult, levels_frame
-from swarmsim.rng import replicate_streams
+from swarmsim.rng import ReplicateSeeds, replicate_streams
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design, design
 
@@ -103,18 +103,18 @@ def simulate_aggregate(
     m = scenario.factory.n_routes
     u_c = np.zeros((len(detail), steps, m))
     u_a = np.zeros_like(u_c)
-    streams = replicate_streams(
-        seed, replicates, STREAMS if kern.trip_delays else STREAMS[:1], first=first
-    )
+    names = STREAMS if kern.trip_delays else STREAMS[:1]
     local = tuple(k - first for k in detail)  # the backends number the chunk's rows from 0
     t0 = time.perf_counter()
     if backend == "numpy":
+        streams = replicate_streams(seed, replicates, names, first=first)
         levels, transit = simulate_numpy(
             kern, scenario, streams, local, u_c, u_a, threads, progress
         )
     else:
+        seeds = ReplicateSeeds(seed, replicates, names, first=first)
         levels, transit = simulate_compiled(
-            kern, scenario, streams, local, u_c, u_a, progress, threads
+            kern, scenario, seeds.streams, replicates, local, u_c, u_a, progress, threads
         )
     wall = time.perf_counter() - t0
     return AggregateResult(
@@ -203,12 +203,11 @@ def stream_aggregate(
     dsg = design_override or _design(scenario)
     kern = StepPlan(scenario, dsg, steps)
     names = STREAMS if kern.trip_delays else STREAMS[:1]
+    seeds = ReplicateSeeds(seed, replicates, names, first=first)  # bad indices raise here
 
     def make_streams(a: int, count: int) -> list[dict[str, np.random.Generator]]:
-        return replicate_streams(seed, count, names, first=a)
+        return seeds.streams(a - first, count)  # a: the batch's ensemble index
 
-    if first + replicates > 2**32 - 1:  # replicate_streams' bound, said before the run
-        raise ValueError(f"replicates {first} .. {first + replicates - 1}: indices must be < 2**32")
     t0 = time.perf_counter()
     stream_compiled(kern, scenario, make_streams, first, replicates, on_batch, progress, threads)
     return StreamedRun(

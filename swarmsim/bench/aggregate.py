@@ -3,10 +3,11 @@
 Each case runs in a fresh subprocess so that its peak resident memory (``VmHWM``, see
 :func:`swarmsim.memory.peak_resident_bytes`) is its own. Throughput is reported in
 buffer-steps per second, ``R * 2N * T / wall``, twice: for the draw-and-step loop (the
-compiled backend's batches of replicates on their threads, after seeding and set-up; the
-draws of the uniforms are part of the loop since they are made batch by batch beside the
-steps), and end to end (design, seeding R replicate streams from their own ``SeedSequence``
-children, allocation and first touch of the output, drawing, stepping). The NumPy reference
+compiled backend's batches of replicates on their threads, after the design and the hashing
+of the replicates' seeds; each batch's generators and the draws of its uniforms are part of
+the loop since they are made batch by batch beside the steps), and end to end (design,
+seeding R replicate streams from their own ``SeedSequence`` children, allocation and first
+touch of the output, drawing, stepping). The NumPy reference
 backend runs beside the compiled one so the ratio is measured on the same machine at the
 same time.
 
@@ -163,7 +164,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
                     None if e2e_target is None or quick else e2e_rate >= e2e_target,
                     f"wall {comp['wall_s']:.3f} s (median of {REPEATS}, "
                     f"{comp['wall_range_s'][0]:.3f}-{comp['wall_range_s'][1]:.3f}) "
-                    f"incl. seeding {comp['wall_s'] - comp['loop_s']:.3f} s; "
+                    f"of which outside the loop {comp['wall_s'] - comp['loop_s']:.3f} s; "
                     f"cold first call {comp['cold_s']:.3f} s{ref_e2e}",
                 )
             )
