@@ -8,7 +8,7 @@
     seed = 7                        # default: each point's scenario seed
     steps = 300                     # default: the scenario's
     reduce = false                  # true: per-step statistics instead of trajectories
-    chunk = 500                     # replicates per task (default 500; vehicle level 10)
+    chunk = 512                     # replicates per task (default 512; vehicle level 10)
     [grid]                          # the cartesian product of these lists
     "control.gain" = [0.5, 0.75]
     "transport.delay" = [3, 5]
@@ -42,8 +42,10 @@ __all__ = ["MODELS", "Point", "SweepSpec", "load_sweep", "make_sweep", "resolve_
 
 MODELS = ("aggregate", "vehicle")
 #: Default replicates per task. Fixed by the sweep, not by the executor: reduced statistics
-#: are merged chunk by chunk, and the same chunks give the same bits on any executor.
-DEFAULT_CHUNK = {"aggregate": 500, "vehicle": 10}
+#: are merged chunk by chunk, and the same chunks give the same bits on any executor. A
+#: multiple of the 64-replicate blocks whose means are merged in a fixed tree, so that a
+#: reduced point's statistics are those of ``run --reduce`` to the bit.
+DEFAULT_CHUNK = {"aggregate": 512, "vehicle": 10}
 _KEYS = (
     "scenario",
     "model",
