@@ -17,7 +17,14 @@ from typing import Any
 
 import pandas as pd
 
-__all__ = ["atomic_path", "write_bytes", "write_json", "write_parquet", "write_text"]
+__all__ = [
+    "atomic_path",
+    "remove_temporaries",
+    "write_bytes",
+    "write_json",
+    "write_parquet",
+    "write_text",
+]
 
 
 @contextlib.contextmanager
@@ -40,6 +47,17 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def remove_temporaries(directory: str | os.PathLike) -> None:
+    """Remove the temporary files of :func:`atomic_path` in ``directory`` (``.<name>.*.tmp``).
+
+    A writer killed by SIGKILL (no ``finally`` runs) leaves its temporary file behind. Call
+    this only on a directory no one else is writing into (one whose lock this process holds).
+    """
+    for tmp in Path(directory).glob(".*.tmp"):
+        if tmp.is_file():
+            tmp.unlink(missing_ok=True)
 
 
 def _write(

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from swarmsim.errors import SwarmsimError
-from swarmsim.io import write_json, write_parquet, write_text
+from swarmsim.io import remove_temporaries, write_json, write_parquet, write_text
 from swarmsim.sweep.spec import Point, SweepSpec
 
 __all__ = ["MANIFEST", "SweepStore"]
@@ -56,13 +56,16 @@ class SweepStore:
 
     # ------------------------------------------------------------------ opening
     def open(self) -> None:
-        """:meth:`check`, then create ``out``, take its lock and remove staging left by a
-        killed run."""
+        """:meth:`check`, then create ``out``, take its lock and remove staging and temporary
+        files left by a killed run."""
         self.check()
         self.points_dir.mkdir(parents=True, exist_ok=True)
         self._lock()
         for stale in self.points_dir.glob(".*.partial"):
             shutil.rmtree(stale, ignore_errors=True)
+        # files a SIGKILL caught half-written (the manifest, points.csv)
+        remove_temporaries(self.out)
+        remove_temporaries(self.points_dir)
 
     def check(self) -> None:
         """SwarmsimError unless ``out`` is absent, empty or this sweep's (changes nothing)."""
