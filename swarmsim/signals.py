@@ -13,7 +13,7 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["Terminated", "deferred", "exit_status", "raise_on_sigterm"]
+__all__ = ["Terminated", "deferred", "exit_status", "raise_on_sigterm", "received"]
 
 #: The signals a user or a scheduler sends to stop a run (SIGKILL cannot be caught).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -27,15 +27,39 @@ class Terminated(KeyboardInterrupt):
         super().__init__(f"received {signal.Signals(signum).name}")
 
 
+#: Stop signals the handlers of :func:`raise_on_sigterm` have received, in order.
+_RECEIVED: list[int] = []
+
+
 def _terminate(signum: int, frame) -> None:
+    _RECEIVED.append(signum)
     raise Terminated(signum)
+
+
+def _interrupt(signum: int, frame) -> None:
+    _RECEIVED.append(signum)
+    raise KeyboardInterrupt  # what Python's own SIGINT handler does
 
 
 def raise_on_sigterm() -> None:
     """From now on SIGTERM raises :class:`Terminated` in the main thread (only from there:
-    Python lets only the main thread install handlers; elsewhere nothing changes)."""
+    Python lets only the main thread install handlers; elsewhere nothing changes), and both
+    stop signals are remembered (:func:`received`). SIGINT keeps Python's behaviour (it
+    raises KeyboardInterrupt); its handler is replaced only where it is Python's default."""
+    _RECEIVED.clear()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, _interrupt)
+
+
+def received() -> int | None:
+    """The first stop signal received since :func:`raise_on_sigterm`, or None.
+
+    A KeyboardInterrupt raised while a C extension initializes can come out as another error
+    (seen: a Ctrl-C during the import of ``_ssl`` by pyarrow gave ``TypeError: expected a
+    message argument``); a command stopped that way was stopped all the same."""
+    return _RECEIVED[0] if _RECEIVED else None
 
 
 def exit_status(exc: KeyboardInterrupt) -> int:

@@ -160,11 +160,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (signals.Terminated)
-        how = "terminated (SIGTERM)" if isinstance(exc, signals.Terminated) else "interrupted"
-        print(f"swarmsim: {how}; nothing half-written was left behind", file=sys.stderr)
-        return signals.exit_status(exc)
+        return _stopped(signals.exit_status(exc))
+    except Exception:
+        if signals.received() is None:
+            raise
+        # the stop signal's KeyboardInterrupt came out as another error (signals.received)
+        return _stopped(128 + signals.received())
     finally:
         results_dir.release_all()  # a command that failed before its results were in place
+
+
+def _stopped(status: int) -> int:
+    """Say that a stop signal ended the command; its exit status (128 + the signal)."""
+    how = "terminated (SIGTERM)" if status == 128 + signal.SIGTERM else "interrupted"
+    print(f"swarmsim: {how}; nothing half-written was left behind", file=sys.stderr)
+    return status
 
 
 def console() -> int:
