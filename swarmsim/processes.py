@@ -17,6 +17,7 @@ import math
 import multiprocessing
 import os
 import queue
+import sys
 import threading
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -63,6 +64,14 @@ GUIDE = 4
 #: finishes one, since this process, busy in its own items, hands out work only when it
 #: gets the GIL (the switch interval is 5 ms, a hand-over takes several).
 _AHEAD = 2
+#: Switch interval (s) while :func:`share_range` runs, instead of CPython's 5 ms. A pool
+#: worker's result reaches this process through a pipe that a helper thread here reads in
+#: pieces, and the helper needs the GIL for each piece, which this process's thread, busy in
+#: its own Python items, hands over only every switch interval. With 5 ms, 4 MB of results
+#: (90 vehicle-level replicates) took 2.4 s to cross, during which the worker, blocked in
+#: its write, computed nothing: 2 workers ran 1.3x as fast as 1. At 0.1 ms the hand-over is
+#: prompt (1.9x) and the switches, made only while another thread waits, cost nothing seen.
+HANDOVER_S = 1e-4
 _END = object()
 
 
@@ -138,6 +147,8 @@ def share_range(
         finally:
             finished.put(_END)
 
+    previous_interval = sys.getswitchinterval()
+    sys.setswitchinterval(min(previous_interval, HANDOVER_S))
     feeder = threading.Thread(target=feed, name="swarmsim-share-range", daemon=True)
     feeder.start()
     ended = False
@@ -165,3 +176,5 @@ def share_range(
         stop()
         feeder.join()
         raise
+    finally:
+        sys.setswitchinterval(previous_interval)

@@ -5,6 +5,7 @@ between this process and a pool."""
 from __future__ import annotations
 
 import os
+import sys
 import time
 from functools import partial
 from pathlib import Path
@@ -13,7 +14,7 @@ from threading import get_ident
 import numpy as np
 import pytest
 
-from swarmsim.processes import process_pool, share_range, start_method
+from swarmsim.processes import HANDOVER_S, process_pool, share_range, start_method
 
 
 def test_pools_are_started_by_forkserver_or_spawn():
@@ -94,3 +95,30 @@ def test_share_range_raises_a_task_error(tmp_path, where):
     fail = 0 if where == "pool" else 59
     with pytest.raises(ValueError, match=f"item {fail}"):
         _share(tmp_path, 0, 60, fail=fail)
+
+
+def _interval_here(fail: int, a: int, n: int) -> tuple[int, float]:
+    """The pid and switch interval where items a .. a + n - 1 ran."""
+    if a <= fail < a + n:
+        raise ValueError(f"item {fail}")
+    return os.getpid(), sys.getswitchinterval()
+
+
+@pytest.mark.parametrize("fail", [-1, 39])
+def test_share_range_hands_over_the_gil_promptly_and_restores_the_interval(fail):
+    """While this process computes its own items beside the pool, the switch interval is
+    HANDOVER_S (a pool's results cross only as fast as the reading thread gets the GIL);
+    afterwards, also after an error, it is what it was. The workers keep their own."""
+    before = sys.getswitchinterval()
+    assert before > HANDOVER_S  # CPython's default, 5 ms
+    seen = []
+    try:
+        share_range(partial(_interval_here, fail), 0, 40, 2, lambda a, n, r: seen.append(r))
+    except ValueError:
+        assert fail == 39  # the last item, taken here first
+    else:
+        assert fail == -1
+        here = [s for pid, s in seen if pid == os.getpid()]
+        assert here and all(s == pytest.approx(HANDOVER_S, rel=1e-3) for s in here)
+        assert {s for pid, s in seen if pid != os.getpid()} <= {before}
+    assert sys.getswitchinterval() == before
