@@ -16,7 +16,9 @@ same operations in the same order (no fastmath, nothing reassociated: the bits s
 the reference). The branches of a law that differ between replicates (the dead zone, the
 range reduction of atan, the actuator's draw) become selects; the ones that do not (the
 normalizer, K = 1) are taken outside those loops, by calling the law with its code as a
-constant. Division follows IEEE (``error_model="numpy"``): a zero-divisor check would keep the
+constant. The compensator output of Procedure 2 runs over a PP's (H, b) history lag by lag,
+the replicates inside (:func:`~swarmsim.theory.compensator.compensator_output_lanes`; called
+per replicate on strided history slices it kept the compensated loop scalar). Division follows IEEE (``error_model="numpy"``): a zero-divisor check would keep the
 loops scalar, and no division of the laws sees a zero divisor on a path it takes.
 
 The laws it applies (the guidance with its normalizer and dead zone, the compensator output,
@@ -29,7 +31,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarmsim.control.jit import LAWS_DIGEST, compensator_output, guidance, swarm_draw
+from swarmsim.control.jit import (
+    LAWS_DIGEST,
+    compensator_output,
+    compensator_output_lanes,
+    guidance,
+    swarm_draw,
+)
 from swarmsim.control.laws import ARCTAN, LINEAR, TANH
 
 __all__ = ["CHUNK_VALUES", "ROW_LANES", "run_block", "run_rows"]
@@ -104,6 +112,30 @@ def _compile_routes(laws_digest: str):
 
 
 _routes = _compile_routes(LAWS_DIGEST)
+
+
+def _compile_signals(laws_digest: str):
+    """:func:`_signals`, cached and keyed on ``laws_digest`` (an edit of the compensator's
+    law recompiles it)."""
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def signals(coef, dn, xi, xo, hist_i, hist_o, t, yi, yo):
+        """The imbalance signals of Procedure 2, every PP for every replicate of the batch:
+        ``yi[i], yo[i]`` (b,) the compensator output of PP ``i`` at step ``t`` from its levels
+        ``xi[i], xo[i]`` and its inputs' history ``hist_i[i], hist_o[i]`` (H, b), by
+        :func:`~swarmsim.theory.compensator.compensator_output_lanes` (lags outside,
+        replicates inside: the loops over replicates vectorize)."""
+        if len(laws_digest) == 0:  # never: the digest keys this function's cache too
+            return
+        for i in range(xi.shape[0]):
+            compensator_output_lanes(
+                coef[i], xi[i], xo[i], hist_i[i], hist_o[i], t, dn[i], yi[i], yo[i]
+            )
+
+    return signals
+
+
+_signals = _compile_signals(LAWS_DIGEST)
 
 
 def _compile(laws_digest: str):
@@ -359,12 +391,7 @@ def _compile(laws_digest: str):
                 wk = w[b - c0]
                 # 1. imbalance signals
                 if compensated:
-                    for i in range(n):
-                        ci, di, hi_i, ho_i = coef[i], dn[i], hist_i[i], hist_o[i]
-                        for r in range(lanes):
-                            yi[i, r], yo[i, r] = compensator_output(
-                                ci, xi[i, r], xo[i, r], hi_i[:, r], ho_i[:, r], t, di
-                            )
+                    _signals(coef, dn, xi, xo, hist_i, hist_o, t, yi, yo)
                     # 2.-3. guidance with dead zone, one actuator draw per route (one uniform)
                     _routes(
                         yi, yo, wk, uc, ua, src, dst, gain, delta, norm_kind, theta_max, vehicles

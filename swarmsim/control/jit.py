@@ -3,7 +3,8 @@
 
 * Registered with ``numba.extending.register_jitable``, the plain functions become callable
   from compiled code: the aggregate step loop (:mod:`swarmsim.aggregate.kernel`) calls them
-  and numba inlines them there (:data:`guidance`, :data:`compensator_output`).
+  and numba inlines them there (:data:`guidance`, :data:`compensator_output`, and
+  :data:`compensator_output_lanes`, the same sums over a batch's replicates).
 * :func:`guidance_ufunc` and :func:`normalize_ufunc` are NumPy ufuncs built from the same
   functions (``out=`` and ``where=`` work), for the array paths: the NumPy reference backend
   and :class:`~swarmsim.control.RouteControllers`, and the vehicle level's floors of many routes
@@ -30,6 +31,7 @@ from swarmsim.theory import compensator
 __all__ = [
     "LAWS_DIGEST",
     "compensator_output",
+    "compensator_output_lanes",
     "guidance",
     "guidance_ufunc",
     "normalize_ufunc",
@@ -37,12 +39,15 @@ __all__ = [
     "swarm_draw_ufunc",
 ]
 
-for _f in (laws.atan, laws.normalize):
+for _f in (laws.atan, laws.normalize, compensator.weigh_levels, compensator.add_lag):
     register_jitable(inline="always")(_f)
 #: The guidance of :func:`swarmsim.control.laws.guidance`, callable from compiled code.
 guidance = register_jitable(inline="always")(laws.guidance)
 #: The compensator output (41-a), callable from compiled code.
 compensator_output = register_jitable(inline="always")(compensator.compensator_output)
+#: The compensator output (41-a) of one PP over a batch's replicates, callable from compiled
+#: code (lags outside, replicates inside; the same operations per element).
+compensator_output_lanes = register_jitable(inline="always")(compensator.compensator_output_lanes)
 #: The swarm actuator's draw, callable from compiled code.
 swarm_draw = register_jitable(inline="always")(actuator.swarm_draw)
 

@@ -20,8 +20,11 @@ __all__ = [
     "B_O",
     "CompensatorCertificate",
     "DelayCompensator",
+    "add_lag",
     "compensator_output",
+    "compensator_output_lanes",
     "gamma_m_delay",
+    "weigh_levels",
 ]
 
 B_I = np.array([[1.0, 0.0], [0.0, 0.0]])
@@ -33,6 +36,19 @@ B_O = np.eye(2) - B_I
 PSD_TOL = 1e-9
 RESIDUAL_TOL = 1e-9
 GAMMA_TOL = 1e-9
+
+
+def weigh_levels(c, x_i, x_o):
+    """``C_1 x(t)`` of (41-a) for one element: ``(c_II x_I + c_IO x_O, c_OI x_I + c_OO x_O)``
+    with ``c = coef[0]`` (units of material). The first term of :func:`compensator_output`
+    and :func:`compensator_output_lanes`, written once."""
+    return c[0] * x_i + c[1] * x_o, c[2] * x_i + c[3] * x_o
+
+
+def add_lag(c, y_i, y_o, u_i, u_o):
+    """``y + C u(t - lag)`` for one element, ``c = coef[lag]``: each output plus its two
+    weighted inputs, added left to right (the one order every path uses)."""
+    return y_i + c[0] * u_i + c[1] * u_o, y_o + c[2] * u_i + c[3] * u_o
 
 
 def compensator_output(coef, x_i, x_o, hist_i, hist_o, t: int, d: int):
@@ -49,20 +65,40 @@ def compensator_output(coef, x_i, x_o, hist_i, hist_o, t: int, d: int):
     Written with indexing and arithmetic only, so one function serves floats (the vehicle
     level, numba in the aggregate kernel) and arrays (the NumPy reference: ``coef`` entries
     of shape ``(N, 1)``, ``hist[s]`` of shape ``(N, R)``, vectorized over PPs and replicates).
-    The sums run in a fixed order, so all paths agree to the last bit.
+    The sums run in a fixed order, so all paths agree to the last bit;
+    :func:`compensator_output_lanes` is the same sums over a batch's replicates in compiled
+    code.
     """
-    c = coef[0]
-    y_i = c[0] * x_i + c[1] * x_o
-    y_o = c[2] * x_i + c[3] * x_o
+    y_i, y_o = weigh_levels(coef[0], x_i, x_o)
     size = len(hist_i)
     for lag in range(1, d + 1):
         slot = (t - lag) % size
-        u_i = hist_i[slot]
-        u_o = hist_o[slot]
-        c = coef[lag]
-        y_i = y_i + c[0] * u_i + c[1] * u_o
-        y_o = y_o + c[2] * u_i + c[3] * u_o
+        y_i, y_o = add_lag(coef[lag], y_i, y_o, hist_i[slot], hist_o[slot])
     return y_i, y_o
+
+
+def compensator_output_lanes(coef, x_i, x_o, hist_i, hist_o, t: int, d: int, y_i, y_o) -> None:
+    """:func:`compensator_output` of one PP for each of a batch's ``b`` replicates (lanes),
+    written into ``y_i``, ``y_o`` (b,): the form the aggregate kernel compiles, lags outside
+    and replicates inside, so that the loops over replicates vectorize.
+
+    ``x_i``, ``x_o`` (b,) levels; ``hist_i``, ``hist_o`` (H, b): row ``s % H`` holds every
+    replicate's ``u(s)``. Per element it performs the operations of
+    :func:`compensator_output`, in its order (:func:`weigh_levels`, then :func:`add_lag` for
+    lags 1..d), so the two agree to the last bit (tests/test_compensator_lanes.py); only the
+    order in which elements are visited differs.
+    """
+    lanes = len(x_i)
+    c = coef[0]
+    for r in range(lanes):
+        y_i[r], y_o[r] = weigh_levels(c, x_i[r], x_o[r])
+    size = len(hist_i)
+    for lag in range(1, d + 1):
+        slot = (t - lag) % size
+        c = coef[lag]
+        u_i, u_o = hist_i[slot], hist_o[slot]
+        for r in range(lanes):
+            y_i[r], y_o[r] = add_lag(c, y_i[r], y_o[r], u_i[r], u_o[r])
 
 
 def gamma_m_delay(h: float, d: int) -> float:
