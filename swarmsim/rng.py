@@ -11,6 +11,12 @@ children are therefore hashed all at once (:func:`child_states`, NumPy's publish
 ``SeedSequence`` algorithm on arrays, held to NumPy's own in the tests) and each generator is
 built on a :class:`ChildSeed` that hands PCG64 its precomputed state. The numbers are those of
 ``SeedSequence(seed, spawn_key=key)``, bit for bit.
+
+The aggregate model's compiled backend makes no Generator for its actuator stream: it draws
+the same float32 numbers (``Generator(PCG64(...)).random(dtype=np.float32)``, block after
+block) with NumPy's PCG64 compiled (:mod:`swarmsim.aggregate.draws`), from the seed states
+:meth:`ReplicateSeeds.stream_states` gives. The convention is unchanged: a stream's numbers
+are still those of its ``SeedSequence`` child, whoever draws them.
 """
 
 from __future__ import annotations
@@ -166,6 +172,29 @@ class ReplicateSeeds:
         keys = np.stack([reps, np.tile(np.arange(k, dtype=np.int64), replicates)], axis=1)
         self.seed, self.first, self.names = seed, first, tuple(names)
         self.states = child_states(seed, keys)
+
+    def _stream(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise ValueError(f"stream {name!r}: this run's streams are {self.names}") from None
+
+    def stream_states(self, name: str, a: int, count: int) -> np.ndarray:
+        """``(count, 4)`` uint64, C-contiguous: the PCG64 seed states of stream ``name`` of
+        replicates ``first + a .. first + a + count - 1`` (what :meth:`streams` seeds each
+        generator with; :mod:`swarmsim.aggregate.draws` draws from them without one)."""
+        i, k = self._stream(name), len(self.names)
+        return np.ascontiguousarray(self.states[a * k + i : (a + count) * k : k])
+
+    def generators(self, name: str, a: int, count: int) -> list[np.random.Generator]:
+        """The generators of stream ``name`` alone, for the replicates of
+        :meth:`stream_states` (the same as those of :meth:`streams`)."""
+        i, k = self._stream(name), len(self.names)
+        pcg, gen = np.random.PCG64, np.random.Generator
+        return [
+            gen(pcg(ChildSeed(self.seed, (self.first + j, i), self.states[j * k + i])))
+            for j in range(a, a + count)
+        ]
 
     def streams(self, a: int, count: int) -> list[dict[str, np.random.Generator]]:
         """The generators of replicates ``first + a .. first + a + count - 1``."""

@@ -3,8 +3,8 @@ batch's uniforms drawn into a small buffer and stepped by the numba loop of
 :mod:`swarmsim.aggregate.kernel` (which releases the GIL), one batch after another.
 
 Why batches on threads rather than one parallel kernel over every replicate: the draws
-(NumPy's generators release the GIL while they fill an array) then run on every core as
-well, a batch's uniforms stay in the cache between being drawn and being read (drawing all
+(NumPy's PCG64 numbers, compiled in :mod:`swarmsim.aggregate.draws`, which releases the GIL:
+no Generator object per replicate) then run on every core as well, a batch's uniforms stay in the cache between being drawn and being read (drawing all
 replicates' uniforms first meant writing and reading 72 MB of fresh memory at R = 10^4), and
 the threads, not the caller, touch the output first, so its pages are faulted in on every
 core at once.
@@ -22,6 +22,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
+
+from swarmsim.aggregate.draws import fill_uniform_f32, pcg64_seeded
 
 __all__ = [
     "BATCH_REPLICATES",
@@ -102,14 +104,19 @@ class _Batches:
             self.step = max(1, -(-steps // slices))
         self.lock = threading.Lock()
 
-    def run(self, streams, levels, transit_out, detail_row, u_c, u_a) -> None:
-        """Step the replicates of ``streams`` (one batch) from x(0) to x(T), writing
-        ``levels`` (b, T+1, 2N) and ``transit_out`` (b, T+1), every element."""
+    def run(self, seeds, a, levels, transit_out, detail_row, u_c, u_a) -> None:
+        """Step one batch, replicates ``a .. a + b - 1`` of ``seeds`` (a
+        :class:`~swarmsim.rng.ReplicateSeeds`, numbered from 0), from x(0) to x(T), writing
+        ``levels`` (b, T+1, 2N) and ``transit_out`` (b, T+1), every element.
+
+        The actuator's uniforms are drawn by :mod:`swarmsim.aggregate.draws` (NumPy's PCG64
+        numbers, no Generator object, the GIL released); only the trip delays, when the
+        scenario has them, still draw through NumPy Generators, made here per batch."""
         from swarmsim.aggregate import kernel as kmod
 
         kern = self.kern
         n, m, steps = kern.n, kern.m, kern.steps
-        count = len(streams)
+        count = levels.shape[0]
         if steps == 0:
             levels[:, 0, 0::2] = self.x0i
             levels[:, 0, 1::2] = self.x0o
@@ -133,6 +140,8 @@ class _Batches:
         transit = np.zeros(count)
         hist_o = np.zeros_like(hist_i)
         uni = np.empty((count, block, m), dtype=np.float32)
+        actuator = pcg64_seeded(seeds.stream_states("actuator", a, count))
+        delay = seeds.generators("delay", a, count) if kern.trip_delays else None
         dly = (
             np.empty((count, block, m), dtype=np.int64)
             if kern.trip_delays
@@ -140,11 +149,10 @@ class _Batches:
         )
         for t in range(0, steps, block):
             nb = min(block, steps - t)
-            for j in range(count):
-                st = streams[j]
-                st["actuator"].random(dtype=np.float32, out=uni[j, :nb])
-                if kern.trip_delays:
-                    dly[j, :nb] = kern.delay_law.draw(st["delay"], (nb, m))
+            fill_uniform_f32(actuator, uni, nb)
+            if delay is not None:
+                for j in range(count):
+                    dly[j, :nb] = kern.delay_law.draw(delay[j], (nb, m))
             for b0 in range(0, nb, self.step):
                 b1 = min(nb, b0 + self.step)
                 step_loop(
@@ -172,18 +180,15 @@ def _run_all(work: Callable, items: list, threads: int) -> None:
                 pass
 
 
-def simulate_compiled(
-    kern, scenario, make_streams, replicates, detail, u_c, u_a, progress, threads=None
-):
+def simulate_compiled(kern, scenario, seeds, replicates, detail, u_c, u_a, progress, threads=None):
     """Compiled backend: :func:`swarmsim.aggregate.kernel.run_block` over batches of replicates
     on ``threads`` threads (default numba's thread count, which sweep workers set to their
     share of the cores).
 
-    ``make_streams(a, count)``: the generators of the chunk's replicates ``a .. a + count - 1``
-    (numbered from 0), made per batch on its thread: seeding then runs on every core beside
-    the steps, and the run never holds every replicate's generators at once (at R = 10^4,
-    making them all first took 0.05-0.2 s on one thread, the cyclic garbage collector's
-    passes over the new objects most of it).
+    ``seeds``: the :class:`~swarmsim.rng.ReplicateSeeds` of the chunk's replicates (numbered
+    from 0). Each batch seeds its draws on its thread: the actuator's compiled generators
+    (:mod:`swarmsim.aggregate.draws`), and NumPy Generators only for a stream that still
+    needs them (trip delays), so no per-replicate Python work holds the GIL otherwise.
     """
     n, steps, r = kern.n, kern.steps, int(replicates)
     threads = thread_count(threads, r)
@@ -198,8 +203,7 @@ def simulate_compiled(
 
     def run_batch(bounds: tuple[int, int]) -> None:
         a, b = bounds
-        streams = make_streams(a, b - a)
-        run.run(streams, levels[a:b], transit_out[a:b], detail_row[a:b], u_c, u_a)
+        run.run(seeds, a, levels[a:b], transit_out[a:b], detail_row[a:b], u_c, u_a)
 
     _run_all(run_batch, batches, threads)
     return levels, transit_out
@@ -208,7 +212,7 @@ def simulate_compiled(
 def stream_compiled(
     kern,
     scenario,
-    make_streams: Callable[[int, int], list],
+    seeds,
     first: int,
     replicates: int,
     on_batch: Callable[[int, np.ndarray, np.ndarray], object],
@@ -219,8 +223,9 @@ def stream_compiled(
     (the last one shorter) on ``threads`` threads; each batch is stepped into its thread's
     buffers and handed to ``on_batch(first_of_batch, levels, transit)`` on that thread.
 
-    ``make_streams(a, count)``: the generators of replicates ``a .. a + count - 1`` (made
-    per batch on its thread, so a long run never holds every replicate's generators).
+    ``seeds``: the :class:`~swarmsim.rng.ReplicateSeeds` of replicates ``first ..
+    first + replicates - 1`` (its own numbering from 0), drawn from per batch on its thread as
+    in :func:`simulate_compiled`.
     """
     n, m, steps = kern.n, kern.m, kern.steps
     if replicates <= 0:
@@ -242,7 +247,7 @@ def stream_compiled(
             local.levels = np.empty((STREAM_BATCH, steps + 1, 2 * n))
             local.transit = np.empty((STREAM_BATCH, steps + 1))
         levels, transit = local.levels[:count], local.transit[:count]
-        run.run(make_streams(a, count), levels, transit, no_detail[:count], no_signals, no_signals)
+        run.run(seeds, a - first, levels, transit, no_detail[:count], no_signals, no_signals)
         on_batch(a, levels, transit)
 
     _run_all(run_batch, batches, threads)

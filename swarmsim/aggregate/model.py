@@ -114,7 +114,7 @@ def simulate_aggregate(
     else:
         seeds = ReplicateSeeds(seed, replicates, names, first=first)
         levels, transit = simulate_compiled(
-            kern, scenario, seeds.streams, replicates, local, u_c, u_a, progress, threads
+            kern, scenario, seeds, replicates, local, u_c, u_a, progress, threads
         )
     wall = time.perf_counter() - t0
     return AggregateResult(
@@ -204,12 +204,8 @@ def stream_aggregate(
     kern = StepPlan(scenario, dsg, steps)
     names = STREAMS if kern.trip_delays else STREAMS[:1]
     seeds = ReplicateSeeds(seed, replicates, names, first=first)  # bad indices raise here
-
-    def make_streams(a: int, count: int) -> list[dict[str, np.random.Generator]]:
-        return seeds.streams(a - first, count)  # a: the batch's ensemble index
-
     t0 = time.perf_counter()
-    stream_compiled(kern, scenario, make_streams, first, replicates, on_batch, progress, threads)
+    stream_compiled(kern, scenario, seeds, first, replicates, on_batch, progress, threads)
     return StreamedRun(
         scenario=scenario,
         design=dsg,
