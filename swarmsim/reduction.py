@@ -24,6 +24,13 @@ the values, which bounds the error (:data:`RELATIVE_ERROR`): with ``x_k <= x_(k+
 order statistics that ``numpy.quantile`` interpolates,
 ``|reported - numpy| <= 2^-8 max(|x_k|, |x_(k+1)|) + 2^-1022`` (and a few ulps of rounding).
 The smallest and largest value are reported exactly, so are cells where every value is equal.
+
+How the buckets are counted (it changes no count, so no bit of the results): each cell has a
+window of :data:`WINDOW` consecutive buckets, centred on its values in the sketch's first
+block, counted directly in int16 while blocks are added (a level of the paper's cycle falls
+in its window 99.99% of the time); the few values outside are counted by octave, one lookup
+each. The windows are moved into the int32 octave rows before any of their counts could pass
+32,767, and before the sketch is read, merged or sent.
 """
 
 from __future__ import annotations
@@ -73,6 +80,14 @@ _SHIFT = 52 - MANTISSA_BITS  # float bits dropped to get a bucket key
 _SUB = 1 << MANTISSA_BITS  # buckets per octave (one row of the count pool)
 _MASK = _SUB - 1
 _ABS = np.int64(0x7FFFFFFFFFFFFFFF)
+#: Consecutive buckets per cell counted directly while blocks are added (its window, placed
+#: on the cell's first block; one more count for the values outside it, counted afterwards
+#: by octave, one lookup each). 63 buckets span about 60% of a level's magnitude: of the
+#: paper's cycle 99.99% of the values fall in their window.
+WINDOW = 63
+#: The windows count in int16: they are moved into the octave rows (int32) before a count
+#: could pass this.
+_WINDOW_MAX = 2**15 - 1
 
 
 def error_statement() -> dict:
@@ -91,38 +106,83 @@ def error_statement() -> dict:
 
 
 @njit(cache=True, nogil=True)
-def _block_pass(x, mean, m2, lo, hi, nans, stage, fill, klo, khi):  # pragma: no cover
-    """One block ``x`` ``(b, cells)`` float64: per cell its mean and sum of squared
-    deviations (two passes), into ``lo``, ``hi``, ``nans`` the running minimum, maximum and
-    count of NaNs, into ``stage[fill:fill + b]`` the int32 bucket keys of its values and into
-    ``klo``, ``khi`` their running least and greatest key. Row by row: the inner loops run
-    over contiguous memory and vectorize (a block of the paper's cycle, 1.8 MB, stays in
-    cache between the passes)."""
+def _bucket_key(u):  # pragma: no cover - compiled
+    """Bucket key of the float64 whose bits are ``u``: monotone in the value (-0.0 just
+    below +0.0; ``u`` if ``u >= 0``, else ``-|u| - 1``) without its low mantissa bits. A NaN
+    lands above +inf's octave (its cell's quantiles are NaN anyway)."""
+    return (u ^ ((u >> 63) & 0x7FFFFFFFFFFFFFFF)) >> _SHIFT
+
+
+@njit(cache=True, nogil=True)
+def _place_windows(x, base):  # pragma: no cover - compiled
+    """Centre each cell's window on the bucket keys of its values in the block ``x``
+    ``(b, cells)`` (the sketch's first block)."""
     b, cells = x.shape
     bits = x.view(np.int64)
+    kmin = np.full(cells, np.int64(1) << 62)
+    kmax = np.full(cells, -(np.int64(1) << 62))
+    for r in range(b):
+        for c in range(cells):
+            key = _bucket_key(bits[r, c])
+            kmin[c] = min(kmin[c], key)
+            kmax[c] = max(kmax[c], key)
+    for c in range(cells):
+        base[c] = (kmin[c] + kmax[c]) // 2 - WINDOW // 2
+
+
+@njit(cache=True, nogil=True)
+def _block_pass(x, mean, m2, lo, hi, nans, base, slot, outside):  # pragma: no cover
+    """One block ``x`` ``(b, cells)`` float64: per cell its mean and sum of squared
+    deviations (two passes), into ``lo``, ``hi``, ``nans`` the running minimum, maximum and
+    count of NaNs, and into ``slot`` (int8, same shape) the place of each value's bucket in
+    its cell's window: ``k`` for bucket key ``base[c] + k`` (``0 <= k < WINDOW``), WINDOW
+    outside it; ``outside[r]``: how many values of row ``r`` fell outside. Returns their
+    total.
+
+    Row by row: the inner loops run over contiguous memory and vectorize (nothing in them
+    is a scattered write), and a block of the paper's cycle (1.8 MB) stays in cache between
+    the passes."""
+    b, cells = x.shape
+    bits = x.view(np.int64)
+    total = 0
     for c in range(cells):
         mean[c] = 0.0
         m2[c] = 0.0
     for r in range(b):
+        n = 0
         for c in range(cells):
             v = x[r, c]
             mean[c] += v
             lo[c] = min(lo[c], v)
             hi[c] = max(hi[c], v)
             u = bits[r, c]
-            # monotone in the value (-0.0 just below +0.0): u if u >= 0, else -|u| - 1;
-            # a NaN lands above +inf's octave (its cell's quantiles are NaN anyway)
-            key = (u ^ ((u >> 63) & 0x7FFFFFFFFFFFFFFF)) >> _SHIFT
-            stage[fill + r, c] = key
-            klo[c] = min(klo[c], key)
-            khi[c] = max(khi[c], key)
+            d = _bucket_key(u) - base[c]
+            inside = np.uint64(d) < np.uint64(WINDOW)
+            slot[r, c] = np.int8(d if inside else WINDOW)
+            n += not inside
             nans[c] += (u & 0x7FFFFFFFFFFFFFFF) > 0x7FF0000000000000
+        outside[r] = n
+        total += n
     for c in range(cells):
         mean[c] /= b
     for r in range(b):
         for c in range(cells):
             d = x[r, c] - mean[c]
             m2[c] += d * d
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _count_slots(slot, win):  # pragma: no cover - compiled
+    """``win[c, slot[r, c]] += 1`` for every value of the block: row by row, so that
+    consecutive counts go to different cells and an increment never waits for the one
+    before it (a cell's values fall into a handful of buckets: counted one after another,
+    each increment of a bucket would wait for the last). A window (WINDOW + 1 counts) takes
+    128 bytes: the windows of all cells of the cycle stay in the core's cache."""
+    b, cells = slot.shape
+    for r in range(b):
+        for c in range(cells):
+            win[c, slot[r, c]] += 1
 
 
 @njit(cache=True, nogil=True)
@@ -143,45 +203,51 @@ def _find_or_add(c, octave, keys, slots, used, state, rows):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _sketch_count(stage, fill, klo, khi, c0, keys, slots, used, pool, state):  # pragma: no cover
-    """Count the bucket keys ``stage[:fill, c]`` of cells ``c = c0, c0 + 1, ...`` into the
-    sketch (``klo[c]``, ``khi[c]``: their least and greatest). Returns -1 when done, or the
-    cell that found no room for a new octave (nothing of it counted yet: grow, call again).
+def _count_outside(x, slot, outside, at, keys, slots, used, pool, state):  # pragma: no cover
+    """Count the values of the block ``x`` ``(b, cells)`` that fell outside their window
+    (``slot == WINDOW``; ``outside[r]`` of them in row ``r``) into their octave rows, one
+    lookup per value, from flat index ``at`` (row major) on. Returns -1 when done, or the
+    flat index of the value whose cell found no room for a new octave (not counted: grow,
+    call again from it)."""
+    b, cells = x.shape
+    bits = x.view(np.int64)
+    rows = pool.shape[0]
+    for r in range(at // cells, b):
+        left = outside[r]
+        c = at - r * cells if r == at // cells else 0
+        while left > 0 and c < cells:  # scan the row only until its last one is found
+            if slot[r, c] == WINDOW:
+                key = _bucket_key(bits[r, c])
+                row = _find_or_add(c, key >> MANTISSA_BITS, keys, slots, used, state, rows)
+                if row < 0:
+                    return r * cells + c
+                pool[row, key & _MASK] += 1
+                left -= 1
+            c += 1
+    return -1
 
-    A cell whose keys span at most two octaves (the usual case) is counted without a lookup
-    per value: its two rows are found first, and each value picks one without a branch
-    (values alternate between neighbouring octaves at random, which a branch would
-    mispredict about half the time)."""
-    cells = stage.shape[1]
+
+@njit(cache=True, nogil=True)
+def _fold_windows(base, win, c0, keys, slots, used, pool, state):  # pragma: no cover
+    """Move the counts of the windows of cells ``c >= c0`` into their octave rows (and
+    clear them). Returns -1 when done, or the cell that found no room for a new octave
+    (nothing of it moved yet: grow, call again from it)."""
+    cells = base.shape[0]
     rows = pool.shape[0]
     for c in range(c0, cells):
-        o_lo = np.int64(klo[c]) >> MANTISSA_BITS
-        o_hi = np.int64(khi[c]) >> MANTISSA_BITS
-        if o_hi - o_lo <= 1:
-            r_lo = _find_or_add(c, o_lo, keys, slots, used, state, rows)
-            if r_lo < 0:
+        at = base[c]
+        for k in range(WINDOW):
+            octave = (at + k) >> MANTISSA_BITS
+            if win[c, k] > 0 and _find_or_add(c, octave, keys, slots, used, state, rows) < 0:
                 return c
-            r_hi = _find_or_add(c, o_hi, keys, slots, used, state, rows)
-            if r_hi < 0:
-                return c
-            for j in range(fill):
-                key = np.int64(stage[j, c])
-                row = r_lo if (key >> MANTISSA_BITS) == o_lo else r_hi
-                pool[row, key & _MASK] += 1
-            continue
-        for j in range(fill):  # first every octave's row, so that a cell is counted whole
-            octave = np.int64(stage[j, c]) >> MANTISSA_BITS
-            if _find_or_add(c, octave, keys, slots, used, state, rows) < 0:
-                return c
-        last = np.int64(-(1 << 62))
-        row = np.int64(0)
-        for j in range(fill):
-            key = np.int64(stage[j, c])
-            octave = key >> MANTISSA_BITS
-            if octave != last:
-                row = _find_or_add(c, octave, keys, slots, used, state, rows)
-                last = octave
-            pool[row, key & _MASK] += 1
+        for k in range(WINDOW):
+            n = win[c, k]
+            if n > 0:
+                key = at + k
+                row = _find_or_add(c, key >> MANTISSA_BITS, keys, slots, used, state, rows)
+                pool[row, key & _MASK] += n
+                win[c, k] = 0
+        win[c, WINDOW] = 0  # (the values outside: counted in the rows already)
     return -1
 
 
@@ -271,6 +337,11 @@ class QuantileSketch:
     lo: np.ndarray = field(repr=False, default=None)
     hi: np.ndarray = field(repr=False, default=None)
     nans: np.ndarray = field(repr=False, default=None)
+    base: np.ndarray = field(repr=False, default=None)
+    win: np.ndarray = field(repr=False, default=None)
+    slot: np.ndarray = field(repr=False, default=None)
+    outside: np.ndarray = field(repr=False, default=None)
+    since: int = field(repr=False, default=0)
 
     def __post_init__(self) -> None:
         if self.keys is None:
@@ -298,40 +369,68 @@ class QuantileSketch:
             pool[: self.pool.shape[0]] = self.pool
             self.pool = pool
 
-    def count(self, stage: np.ndarray, fill: int, klo: np.ndarray, khi: np.ndarray) -> None:
-        """Count the bucket keys ``stage[:fill]`` (``(>= fill, cells)`` int32, as
-        :func:`_block_pass` writes them, with their least and greatest per cell ``klo``,
-        ``khi``) into the buckets."""
-        if fill == 0:
+    def _grow(self, c: int) -> None:
+        """Room for one more octave of cell ``c``."""
+        if self.used[c] == self.keys.shape[1]:
+            self._reserve(self.keys.shape[1] + 1, 0)
+        else:
+            self._reserve(0, self.pool.shape[0] + 1)
+
+    def add_block(self, x: np.ndarray, mean: np.ndarray, m2: np.ndarray) -> None:
+        """Count the values of the block ``x`` ``(b, cells)`` C-contiguous float64, with
+        their minimum, maximum and NaNs, and write the block's mean and sum of squared
+        deviations per cell into ``mean`` and ``m2`` ``(cells,)``."""
+        if self.win is None:  # the windows are placed on the first block
+            self.base = np.empty(self.cells, np.int64)
+            _place_windows(x, self.base)
+            self.win = np.zeros((self.cells, WINDOW + 1), np.int16)
+        if self.since + x.shape[0] > _WINDOW_MAX:
+            self._fold()
+        self.since += x.shape[0]
+        b = x.shape[0]
+        if self.slot is None or self.slot.shape[0] < b:
+            self.slot = np.empty((b, self.cells), np.int8)
+            self.outside = np.empty(b, np.int64)
+        slot, outside = self.slot[:b], self.outside[:b]
+        total = _block_pass(x, mean, m2, self.lo, self.hi, self.nans, self.base, slot, outside)
+        _count_slots(slot, self.win)
+        at = 0
+        while total:
+            at = _count_outside(
+                x, slot, outside, at, self.keys, self.slots, self.used, self.pool, self.state
+            )
+            if at < 0:
+                return
+            self._grow(at % self.cells)
+
+    def _fold(self) -> None:
+        """Move the windows' counts into the octave rows (before the rows are read)."""
+        if self.win is None:
             return
+        self.since = 0
         c = 0
         while True:
-            c = _sketch_count(
-                stage, fill, klo, khi, c, self.keys, self.slots, self.used, self.pool,
-                self.state,
-            )  # fmt: skip
+            c = _fold_windows(
+                self.base, self.win, c, self.keys, self.slots, self.used, self.pool, self.state
+            )
             if c < 0:
                 return
-            if self.used[c] == self.keys.shape[1]:
-                self._reserve(self.keys.shape[1] + 1, 0)
-            else:
-                self._reserve(0, self.pool.shape[0] + 1)
+            self._grow(c)
 
     def add(self, block: np.ndarray) -> None:
         """Count the values of ``block`` (any float array of ``b x cells`` values), with
         their minimum, maximum and NaNs."""
         x = np.ascontiguousarray(block, dtype=np.float64).reshape(-1, self.cells)
-        stage = np.empty((x.shape[0], self.cells), np.int32)
-        klo, khi = _key_range(self.cells)
-        mean = np.empty(self.cells)
-        m2 = np.empty(self.cells)
-        _block_pass(x, mean, m2, self.lo, self.hi, self.nans, stage, 0, klo, khi)
-        self.count(stage, x.shape[0], klo, khi)
+        mean, m2 = np.empty(self.cells), np.empty(self.cells)
+        for a in range(0, x.shape[0], BLOCK):
+            self.add_block(x[a : a + BLOCK], mean, m2)
 
     def merge(self, other: QuantileSketch) -> QuantileSketch:
         """Add ``other``'s counts into this sketch (in place; returns self)."""
         if other.cells != self.cells:
             raise ValueError(f"sketches of {self.cells} and {other.cells} cells cannot merge")
+        self._fold()
+        other._fold()
         self._reserve(
             int((self.used + other.used).max(initial=0)),
             int(self.state[0] + other.state[0]),
@@ -347,6 +446,7 @@ class QuantileSketch:
 
     def compact(self) -> QuantileSketch:
         """A copy without the spare capacity (to send to another process)."""
+        self._fold()
         k = max(1, int(self.used.max(initial=0)))
         return QuantileSketch(
             self.cells,
@@ -362,6 +462,7 @@ class QuantileSketch:
 
     def counts(self) -> np.ndarray:
         """Values counted per cell (NaN excluded)."""
+        self._fold()
         per_row = self.pool[: int(self.state[0])].sum(axis=1, dtype=np.int64)
         mask = np.arange(self.keys.shape[1])[None, :] < self.used[:, None]
         out = np.zeros(self.cells, np.int64)
@@ -373,6 +474,7 @@ class QuantileSketch:
         their counts (flattened, with the cell of each), minimum, maximum (``-0.0`` as
         ``+0.0``) and NaN counts. Sketches of the same values give equal arrays, whatever
         order and chunking filled them."""
+        self._fold()
         mask = np.arange(self.keys.shape[1])[None, :] < self.used[:, None]
         cell = np.repeat(np.nonzero(mask)[0], _SUB)
         bucket = ((self.keys[mask][:, None] << MANTISSA_BITS) + np.arange(_SUB)).ravel()
@@ -395,7 +497,7 @@ class QuantileSketch:
         NaN where a cell holds a NaN or no value, as numpy.quantile."""
         qs = np.asarray(list(qs), dtype=np.float64)
         nq = qs.size
-        n = self.counts()
+        n = self.counts()  # (folds the windows)
         nn = np.maximum(n, 1).astype(np.float64)[None, :]
         h = nn * qs[:, None] + (1.0 - qs[:, None]) - 1.0  # numpy's virtual index
         below = np.floor(h)
@@ -442,32 +544,6 @@ class ChunkStats:
     sketch: QuantileSketch
 
 
-#: Replicates whose bucket keys a thread gathers before counting them into its sketch:
-#: counting many values of a cell at once keeps its rows of counts in cache (per thread
-#: STAGE x cells int32, 7 MB for the paper's cycle).
-STAGE = 512
-
-
-def _key_range(cells: int) -> tuple[np.ndarray, np.ndarray]:
-    """Empty running least and greatest bucket keys per cell."""
-    return np.full(cells, 2**31 - 1, np.int32), np.full(cells, -(2**31), np.int32)
-
-
-class _ThreadState:
-    """One thread's sketch, with its staging buffer of bucket keys."""
-
-    def __init__(self, cells: int) -> None:
-        self.sketch = QuantileSketch(cells)
-        self.stage = np.empty((STAGE, cells), np.int32)
-        self.klo, self.khi = _key_range(cells)
-        self.fill = 0
-
-    def flush(self) -> None:
-        self.sketch.count(self.stage, self.fill, self.klo, self.khi)
-        self.klo, self.khi = _key_range(self.stage.shape[1])
-        self.fill = 0
-
-
 class BlockReducer:
     """Reduces the blocks ``0 .. blocks-1`` of a chunk, given in any order and from several
     threads at once (the step loop's ``on_batch`` callbacks): each block's mean and M2 go to
@@ -480,17 +556,18 @@ class BlockReducer:
         self.means = np.empty((blocks, self.cells))
         self.m2s = np.empty((blocks, self.cells))
         self._local = threading.local()
-        self._states: list[_ThreadState] = []
+        self._sketches: list[QuantileSketch] = []
         self._lock = threading.Lock()
 
-    def _state(self) -> _ThreadState:
-        st = getattr(self._local, "state", None)
-        if st is None:
-            st = _ThreadState(self.cells)
-            self._local.state = st
+    def _sketch(self) -> QuantileSketch:
+        """The calling thread's sketch."""
+        sk = getattr(self._local, "sketch", None)
+        if sk is None:
+            sk = QuantileSketch(self.cells)
+            self._local.sketch = sk
             with self._lock:
-                self._states.append(st)
-        return st
+                self._sketches.append(sk)
+        return sk
 
     def add(self, index: int, levels: np.ndarray) -> None:
         """Blocks ``index, index + 1, ...``: ``levels`` ``(b, T+1, 2N)`` float64 of their
@@ -498,30 +575,21 @@ class BlockReducer:
         x = np.ascontiguousarray(levels, dtype=np.float64).reshape(levels.shape[0], -1)
         if x.shape[1] != self.cells:
             raise ValueError(f"block of shape {levels.shape}: cells must be {self.shape}")
-        st = self._state()
-        sk = st.sketch
+        sk = self._sketch()
         for k, a in enumerate(range(0, x.shape[0], BLOCK)):
-            part = x[a : a + BLOCK]
-            if st.fill + part.shape[0] > STAGE:
-                st.flush()
             i = index + k
-            _block_pass(
-                part, self.means[i], self.m2s[i], sk.lo, sk.hi, sk.nans, st.stage, st.fill,
-                st.klo, st.khi,
-            )  # fmt: skip
-            st.fill += part.shape[0]
+            part = x[a : a + BLOCK]
+            sk.add_block(part, self.means[i], self.m2s[i])
             self.counts[i] = part.shape[0]
 
     def result(self) -> ChunkStats:
         """The chunk's statistics (once every block was added and its threads are done)."""
         if not self.counts.all():
             raise ValueError(f"blocks {np.flatnonzero(self.counts == 0)[:5].tolist()} missing")
-        states = self._states or [_ThreadState(self.cells)]
-        for st in states:
-            st.flush()
-        total = states[0].sketch
-        for st in states[1:]:
-            total.merge(st.sketch)
+        sketches = self._sketches or [QuantileSketch(self.cells)]
+        total = sketches[0]
+        for sk in sketches[1:]:
+            total.merge(sk)
         return ChunkStats(self.shape, self.counts, self.means, self.m2s, total.compact())
 
 
