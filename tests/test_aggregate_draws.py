@@ -8,15 +8,16 @@ import numpy as np
 import pytest
 
 from swarmsim.aggregate import simulate_aggregate, stream_aggregate
-from swarmsim.aggregate.draws import STATE_ROWS, fill_uniform_f32, pcg64_seeded
+from swarmsim.aggregate.draws import PAIRS, STATE_ROWS, fill_uniform_f32, pcg64_seeded
 from swarmsim.rng import ChildSeed, ReplicateSeeds
 from swarmsim.scenario import parse_scenario
 
 SEEDS = (0, 1, 7, 2**32 - 1, 2**64 + 5, 2**200 + 12345)
 #: first replicate of a batch: the start, the middle, and the last indices below 2**32
 FIRSTS = (0, 123_456, 2**32 - 70)
-#: steps per block, odd and even, one step included, and a whole block at the end
-BLOCKS = (3, 1, 4, 7, 2, 8)
+#: steps per block, odd and even, one step included; the last, the whole buffer, longer than
+#: the draw loop's chunk of 2 * PAIRS uniforms (with 6 or 7 routes)
+BLOCKS = (3, 1, 4, 7, 2, 8, 41)
 
 
 def numpy_generators(seeds: ReplicateSeeds, stream: int, count: int) -> list:
@@ -59,8 +60,8 @@ def test_seeded_state_is_numpys_pcg64(seed, first):
 @pytest.mark.parametrize("routes", [1, 6, 7])
 @pytest.mark.parametrize("count", [1, 5, 64])
 def test_blocks_of_draws_are_numpys_float32_uniforms(seed, first, routes, count):
-    """Consecutive blocks of 3, 1, 4, 7, 2, 8 steps of ``routes`` uniforms each (odd counts
-    leave a half buffered across blocks) into a (count, 8, routes) buffer, against
+    """Consecutive blocks of 3, 1, 4, 7, 2, 8, 41 steps of ``routes`` uniforms (odd counts
+    leave a half buffered across blocks) into a (count, 41, routes) buffer, against
     Generator.random(dtype=np.float32, out=...) per replicate and block; the state after
     every block, the buffered half included, is NumPy's too. Values outside a block's steps
     are left as they were."""
@@ -68,6 +69,7 @@ def test_blocks_of_draws_are_numpys_float32_uniforms(seed, first, routes, count)
     gen = pcg64_seeded(seeds.stream_states("actuator", 0, count))
     ref = numpy_generators(seeds, 0, count)
     block = max(BLOCKS)
+    assert block * 6 > 2 * PAIRS
     out = np.full((count, block, routes), -1.0, dtype=np.float32)
     want = np.full_like(out, -1.0)
     for nb in BLOCKS:

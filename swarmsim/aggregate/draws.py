@@ -120,19 +120,31 @@ def _fill_words(hi_, lo_, ih_, il_, flat, pos, count):
     """Step every replicate ``ceil(count / 2)`` times (state ``hi_, lo_``, increment
     ``ih_, il_``, (b,) each), writing each step's low then high half, as uniforms, to
     ``flat[j, pos : pos + count]`` (an odd count leaves the last high half unwritten). Its
-    own compiled function: written out in its caller the loop ran about 15% slower."""
+    own compiled function: written out in its caller the loop ran about 15% slower. The
+    step is :func:`_step` written out: through the call (a tuple returned) LLVM left the
+    loop scalar."""
     b = flat.shape[0]
     buf = np.empty((2 * PAIRS, b), dtype=np.float32)
-    for w0 in range(0, count, 2 * PAIRS):
-        n = min(2 * PAIRS, count - w0)
+    for c0 in range(0, count, 2 * PAIRS):
+        n = min(2 * PAIRS, count - c0)
         for p in range((n + 1) // 2):
             for j in range(b):
-                hi, lo = _step(hi_[j], lo_[j], ih_[j], il_[j])
+                # _step, written out (see the docstring): the lanes run in vector registers
+                hi, lo, inc_lo = hi_[j], lo_[j], il_[j]
+                x0, x1 = lo & _MASK32, lo >> _SH32
+                w0 = x0 * _MUL_LO_0
+                t = x1 * _MUL_LO_0 + (w0 >> _SH32)
+                w1 = (t & _MASK32) + x0 * _MUL_LO_1
+                carry_hi = x1 * _MUL_LO_1 + (t >> _SH32) + (w1 >> _SH32)
+                new_lo = lo * _MUL_LO + inc_lo
+                carry = np.uint64(new_lo < inc_lo)
+                hi = carry_hi + hi * _MUL_LO + lo * _MUL_HI + ih_[j] + carry
+                lo = new_lo
                 hi_[j], lo_[j] = hi, lo
                 v = _output(hi, lo)
                 buf[2 * p, j] = _unit(v & _MASK32)
                 buf[2 * p + 1, j] = _unit(v >> _SH32)
-        start = pos + w0
+        start = pos + c0
         for j in range(b):
             for i in range(n):
                 flat[j, start + i] = buf[i, j]
@@ -148,9 +160,11 @@ def fill_uniform_f32(gen, out, steps):
     The replicates of a batch draw the same counts, so their buffered-half flags agree
     (ValueError if not): the loop steps all of them together, two uniforms per step,
     replicates innermost (vector lanes), into a small buffer then copied to each
-    replicate's contiguous row. 1.1e9 uniforms/s on one core here (NumPy's Generator.random
-    4.4e8), against 5e8 writing each replicate's row directly (64 scattered streams) or
-    stepping one replicate after another (each step waits for the one before)."""
+    replicate's contiguous row. Measured side by side on one core (load 7.7 on 2 cores):
+    7.2e8 uniforms/s against 2.2e8 for NumPy's Generator.random per replicate (the calls
+    alone, no Generator made), and 2.5x the loop before its step was written out (scalar
+    code); writing each replicate's row directly (64 scattered streams) or stepping one
+    replicate after another (each step waits for the one before) was about half as fast."""
     b, m = out.shape[0], out.shape[2]
     if steps < 0 or steps > out.shape[1] or gen.shape[0] != STATE_ROWS or gen.shape[1] != b:
         # checked: the loops below do not check their indices
