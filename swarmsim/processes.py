@@ -4,8 +4,13 @@ Workers are started with forkserver (spawn where there is none), never fork. A f
 inherits its parent's threads' locks and runtimes half-way: numba's OpenMP threading layer,
 for one, aborts a forked child of a process that has run a parallel region ("fork() called
 from a process already using GNU OpenMP"). A forkserver is a fresh process that forks the
-workers; it is told to import swarmsim's simulators first, so that each worker starts with
-them loaded instead of importing them again (about a second each on a loaded machine).
+workers; it is told to import what the pool will run first (its preload), so that each
+worker starts with it loaded instead of importing it again (about a second each on a loaded
+machine). A sweep's forkserver also loads the aggregate model's compiled kernels
+(:mod:`swarmsim.sweep.preload`), which its workers then inherit.
+
+:func:`forkserver_started` starts the forkserver at once, so that its imports run beside the
+caller's own (a command that will use a pool calls it first thing), and stops it after.
 
 :func:`share_range` runs a range of independent items on this process and a pool together:
 this process computes from the first moment, while the pool's workers start.
@@ -13,23 +18,36 @@ this process computes from the first moment, while the pool's workers start.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import queue
+import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import TypeVar
 
-__all__ = ["GUIDE", "PRELOAD", "cores", "process_pool", "share_range", "start_method"]
+__all__ = [
+    "GUIDE",
+    "PRELOAD",
+    "cores",
+    "forkserver_started",
+    "process_pool",
+    "share_range",
+    "start_forkserver",
+    "start_method",
+]
 
 T = TypeVar("T")
 
-#: Modules the forkserver imports before it forks workers (``__main__`` is its default). They
-#: apply when this process starts the forkserver; one started earlier keeps what it had.
-PRELOAD = ["__main__", "swarmsim.sweep.tasks", "swarmsim.aggregate", "swarmsim.vehicles.simulate"]
+#: What a sweep's forkserver imports before it forks workers (``__main__`` is multiprocessing's
+#: default): the tasks' modules and the aggregate kernels, loaded (:mod:`swarmsim.sweep.preload`).
+#: A preload applies when this process starts the forkserver; one started earlier keeps its own.
+PRELOAD = ["__main__", "swarmsim.sweep.preload"]
 
 
 def cores() -> int:
@@ -45,13 +63,66 @@ def start_method() -> str:
     return "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
 
 
+def _forkserver_pid() -> int | None:
+    # multiprocessing keeps the running forkserver's pid here (CPython 3.8-3.13); it has no
+    # public way to ask for it, or to stop the forkserver
+    return getattr(multiprocessing.forkserver._forkserver, "_forkserver_pid", None)
+
+
+def start_forkserver(preload: Sequence[str] = PRELOAD) -> None:
+    """Start the forkserver now, told to import ``preload`` (module names) before it forks
+    any worker; nothing if one runs already (it keeps its preload) or there is no
+    forkserver. It returns at once: the forkserver imports while this process goes on, and
+    the first worker it is asked for waits for the end of those imports."""
+    if start_method() != "forkserver":
+        return
+    multiprocessing.forkserver.set_forkserver_preload(list(preload))
+    multiprocessing.forkserver.ensure_running()
+
+
+def _stop_forkserver() -> None:
+    """Stop the forkserver at once, even in the middle of its imports (which, with numba's
+    cache cold, compile kernels for a minute); its workers have ended before."""
+    pid = _forkserver_pid()
+    if pid is None:
+        return
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pid, signal.SIGTERM)
+    # closes this process's end of its "alive" pipe, reaps it, forgets it (the next pool
+    # starts a new one)
+    multiprocessing.forkserver._forkserver._stop()
+
+
+@contextlib.contextmanager
+def forkserver_started(preload: Sequence[str] = PRELOAD) -> Iterator[None]:
+    """The body runs with the forkserver started (:func:`start_forkserver`); if it was
+    started here, it is stopped at the end (the pools the body used are shut down by then).
+
+    A command that will run a pool enters this first: the forkserver's imports (a second
+    or two) then overlap the command's own instead of following them. Stopped at the end
+    (also after an error, or when no pool ran): otherwise, a forkserver still in its
+    imports when the command ends would go on alone until they finish (it notices that
+    this process has gone only afterwards).
+    """
+    before = _forkserver_pid()
+    start_forkserver(preload)
+    try:
+        yield
+    finally:
+        if before is None and _forkserver_pid() is not None:
+            _stop_forkserver()
+
+
 def process_pool(
-    workers: int, initializer: Callable | None = None, initargs: tuple = ()
+    workers: int,
+    initializer: Callable | None = None,
+    initargs: tuple = (),
+    preload: Sequence[str] = PRELOAD,
 ) -> ProcessPoolExecutor:
-    """A ``ProcessPoolExecutor`` of ``workers`` processes started by :func:`start_method`."""
+    """A ``ProcessPoolExecutor`` of ``workers`` processes started by :func:`start_method`;
+    a forkserver that this starts imports ``preload`` first (:func:`start_forkserver`)."""
     ctx = multiprocessing.get_context(start_method())
-    if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(PRELOAD)
+    start_forkserver(preload)
     return ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=initializer, initargs=initargs
     )
@@ -81,6 +152,7 @@ def share_range(
     count: int,
     workers: int,
     on_done: Callable[[int, int, T], None],
+    preload: Sequence[str] | None = None,
 ) -> None:
     """Run ``task(a, n)`` on consecutive ranges ``a .. a + n - 1`` that cover ``first ..
     first + count - 1`` once, on this process and a pool of ``workers - 1`` processes.
@@ -91,7 +163,9 @@ def share_range(
     included, takes a second or more), takes ranges from the front (:data:`GUIDE`). Which
     ranges there are and where each runs depends on timing: ``task`` must give item ``i``
     the same result in any range (every replicate its own random streams). ``task`` must
-    pickle (a module-level function, or a :func:`functools.partial` of one).
+    pickle (a module-level function, or a :func:`functools.partial` of one). A forkserver
+    started for the pool imports ``preload`` (default: ``__main__`` and the module that
+    defines ``task``, or the function of the partial, and only that).
 
     An error in a range stops the distribution: the ranges already running finish, then it
     is raised here (the first one seen).
@@ -121,11 +195,13 @@ def share_range(
         with lock:
             span[0] = span[1]
 
+    if preload is None:
+        preload = ["__main__", getattr(task, "func", task).__module__]
     finished: queue.SimpleQueue = queue.SimpleQueue()
 
     def feed() -> None:
         try:
-            with process_pool(workers - 1) as pool:
+            with process_pool(workers - 1, preload=preload) as pool:
                 # start a worker first (this waits for the forkserver's imports) and only then
                 # take items: those taken meanwhile by this process need no pool
                 pool.submit(int).result()

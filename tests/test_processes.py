@@ -4,7 +4,9 @@ between this process and a pool."""
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
 import sys
 import time
 from functools import partial
@@ -14,7 +16,7 @@ from threading import get_ident
 import numpy as np
 import pytest
 
-from swarmsim.processes import HANDOVER_S, process_pool, share_range, start_method
+from swarmsim.processes import HANDOVER_S, PRELOAD, process_pool, share_range, start_method
 
 
 def test_pools_are_started_by_forkserver_or_spawn():
@@ -122,3 +124,106 @@ def test_share_range_hands_over_the_gil_promptly_and_restores_the_interval(fail)
         assert here and all(s == pytest.approx(HANDOVER_S, rel=1e-3) for s in here)
         assert {s for pid, s in seen if pid != os.getpid()} <= {before}
     assert sys.getswitchinterval() == before
+
+
+#: Prints, as JSON: the forkserver's pid while the body of forkserver_started runs, the
+#: parents of two pool workers started in the body, whether it was gone after, and the
+#: threads of the forkserver (from /proc) once it had forked a worker.
+EARLY_START = """
+import json, os, sys
+from swarmsim.processes import _forkserver_pid, forkserver_started, process_pool
+
+def wait_and_parent(seconds):
+    import time
+    time.sleep(seconds)  # both workers busy at once: two distinct processes
+    return os.getpid(), os.getppid()
+
+if __name__ == "__main__":
+    with forkserver_started(json.loads(sys.argv[1])):
+        pid = _forkserver_pid()
+        with process_pool(2) as pool:
+            workers = list(pool.map(wait_and_parent, [0.5, 0.5]))
+            threads = len(os.listdir(f"/proc/{pid}/task"))
+    try:
+        os.kill(pid, 0)
+        alive = True
+    except ProcessLookupError:
+        alive = False
+    print(json.dumps({"pid": pid, "workers": workers, "threads": threads,
+                      "after": _forkserver_pid(), "alive": alive}))
+"""
+
+#: The modules of the sweep's preload, imported without running its chunk.
+IMPORTS_ONLY = [
+    "__main__",
+    "swarmsim.sweep.tasks",
+    "swarmsim.vehicles.simulate",
+    "swarmsim.reduction",
+]
+
+
+def _python(tmp_path, code: str, *args: str) -> str:
+    script = tmp_path / "script.py"
+    script.write_text(code)
+    done = subprocess.run(
+        [sys.executable, str(script), *args], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done.stdout.strip().splitlines()[-1]
+
+
+@pytest.mark.skipif(start_method() != "forkserver", reason="no forkserver here")
+def test_the_forkserver_started_early_is_the_pools_and_is_stopped_after(tmp_path):
+    got = json.loads(_python(tmp_path, EARLY_START, json.dumps(PRELOAD)))
+    assert got["pid"] is not None
+    assert len({pid for pid, _ in got["workers"]}) == 2
+    assert {ppid for _, ppid in got["workers"]} == {got["pid"]}
+    assert got["after"] is None and not got["alive"]  # stopped and reaped
+    # loading the kernels started no thread in it: it has those its libraries start on
+    # import (OpenBLAS', pyarrow's jemalloc), as a forkserver that imports the same modules
+    imports_only = json.loads(_python(tmp_path, EARLY_START, json.dumps(IMPORTS_ONLY)))
+    assert got["threads"] == imports_only["threads"]
+
+
+def _modules_here(marker: str, parent: int, names: tuple[str, ...], a: int, n: int) -> tuple:
+    """Where items a .. a + n - 1 ran, and which of ``names`` were imported there; this
+    process waits for a pool worker's first range (as in _squares)."""
+    if os.getpid() == parent:
+        _wait_for(Path(marker))
+    else:
+        Path(marker).touch()
+    return os.getpid() == parent, tuple(name in sys.modules for name in names)
+
+
+@pytest.mark.skipif(start_method() != "forkserver", reason="no forkserver here")
+def test_share_range_preloads_only_the_tasks_module(tmp_path):
+    """A forkserver started by share_range imports the task's module (the vehicle level's,
+    for simulate_vehicles), not the sweep's preload: the aggregate model, its kernels and
+    numba would delay its first range by a second or more."""
+    code = (
+        "import os\n"
+        "from functools import partial\n"
+        "from swarmsim.processes import share_range\n"
+        "import test_processes as tp\n"
+        "if __name__ == '__main__':  # (the forkserver imports this file too)\n"
+        "    import swarmsim.vehicles.simulate\n"
+        "    names = ('numba', 'swarmsim.aggregate', 'swarmsim.vehicles.simulate')\n"
+        "    seen = set()\n"
+        f"    task = partial(tp._modules_here, {str(tmp_path / 'started')!r}, os.getpid(), names)\n"
+        "    share_range(task, 0, 40, 2, lambda a, n, r: seen.add(r))\n"
+        "    print(sorted(seen))\n"
+    )
+    script = tmp_path / "script.py"
+    script.write_text(code)
+    done = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), *sys.path])},
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    # a worker forked by a forkserver with the sweep's preload would have all three
+    assert done.stdout.strip().splitlines()[-1] == str(
+        [(False, (False, False, False)), (True, (False, False, True))]
+    )

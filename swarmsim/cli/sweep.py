@@ -46,10 +46,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from swarmsim.sweep import load_sweep, run_sweep
+    from swarmsim.processes import cores, forkserver_started
 
     if args.workers is not None and args.workers < 1:
         raise SwarmsimError(f"--workers = {args.workers}: must be >= 1")
+    if args.dask is None and (args.workers or cores()) > 1:
+        # the local pool's forkserver, started first thing: its imports and its loading of
+        # the kernels (2 s or more) run beside this process's own, not after them
+        with forkserver_started():
+            return _run(args)
+    return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from swarmsim.sweep import load_sweep, run_sweep
+
     spec = load_sweep(args.sweep_file)
     out = args.out or Path("results") / "sweeps" / args.sweep_file.stem
     t0 = time.perf_counter()

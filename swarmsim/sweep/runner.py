@@ -31,8 +31,7 @@ if TYPE_CHECKING:
 # The merging and the points' rows (swarmsim.reduction, swarmsim.sweep.metrics: numba and
 # scipy.stats) are imported where they are used, in this process only: the pool's forkserver
 # preloads this package (swarmsim.processes.PRELOAD), and every import at the top of this
-# module lengthens its start, which comes after this process's own imports and before any
-# task runs.
+# module lengthens its start, which every worker waits for.
 
 __all__ = ["open_executor", "run_sweep"]
 
