@@ -92,14 +92,88 @@ def _spread_series(lv, total, s):  # pragma: no cover - compiled
 
     One loop per stage over the steps rather than one per step: the stages of one step
     depend on each other (sum, divide, sum of squares, divide, root), those of different
-    steps do not, and separate loops let the processor overlap them (twice as fast)."""
+    steps do not, and separate loops let the processor overlap them. The sums go two steps
+    at a time (steps ``t`` and ``t + 1`` in the ``a`` and ``b`` chains, written out: eight
+    independent chains of additions instead of four, twice as fast again); each step's
+    sums are those of :func:`_step_sum` and :func:`_step_sqdev`, in the same order."""
     n = lv.shape[1]
     t1 = lv.shape[0]
-    for t in range(t1):
+    g = n // 4
+    t = 0
+    while t + 2 <= t1:
+        p = lv[t]
+        q = lv[t + 1]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        b0 = 0.0
+        b1 = 0.0
+        b2 = 0.0
+        b3 = 0.0
+        for k in range(g):
+            a0 += p[4 * k]
+            a1 += p[4 * k + 1]
+            a2 += p[4 * k + 2]
+            a3 += p[4 * k + 3]
+            b0 += q[4 * k]
+            b1 += q[4 * k + 1]
+            b2 += q[4 * k + 2]
+            b3 += q[4 * k + 3]
+        x = (a0 + a1) + (a2 + a3)
+        y = (b0 + b1) + (b2 + b3)
+        for i in range(4 * g, n):
+            x += p[i]
+            y += q[i]
+        total[t] = x
+        total[t + 1] = y
+        t += 2
+    if t < t1:
         total[t] = _step_sum(lv, t)
     for t in range(t1):
         s[t] = total[t] / n
-    for t in range(t1):
+    t = 0
+    while t + 2 <= t1:
+        p = lv[t]
+        q = lv[t + 1]
+        cp = s[t]
+        cq = s[t + 1]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        b0 = 0.0
+        b1 = 0.0
+        b2 = 0.0
+        b3 = 0.0
+        for k in range(g):
+            d0 = p[4 * k] - cp
+            d1 = p[4 * k + 1] - cp
+            d2 = p[4 * k + 2] - cp
+            d3 = p[4 * k + 3] - cp
+            e0 = q[4 * k] - cq
+            e1 = q[4 * k + 1] - cq
+            e2 = q[4 * k + 2] - cq
+            e3 = q[4 * k + 3] - cq
+            a0 += d0 * d0
+            a1 += d1 * d1
+            a2 += d2 * d2
+            a3 += d3 * d3
+            b0 += e0 * e0
+            b1 += e1 * e1
+            b2 += e2 * e2
+            b3 += e3 * e3
+        x = (a0 + a1) + (a2 + a3)
+        y = (b0 + b1) + (b2 + b3)
+        for i in range(4 * g, n):
+            d = p[i] - cp
+            x += d * d
+            e = q[i] - cq
+            y += e * e
+        s[t] = x
+        s[t + 1] = y
+        t += 2
+    if t < t1:
         s[t] = _step_sqdev(lv, t, s[t])
     for t in range(t1):
         s[t] = math.sqrt(s[t] / n)
