@@ -59,3 +59,49 @@ def test_a_reduced_task_imports_no_scipy_stats():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["3", "False"]
+
+
+#: A sweep on an executor whose tasks finish only once the sweep's process has imported
+#: what the points' rows need (or after 120 s): it prints whether that import came first.
+IMPORT_BEFORE_RESULTS = """
+import sys, threading, time
+from concurrent.futures import Executor, Future
+from swarmsim.sweep import make_sweep, run_sweep
+
+class Late(Executor):
+    def __init__(self):
+        self.calls, self.seen = [], None
+        threading.Thread(target=self.later, daemon=True).start()
+    def submit(self, fn, /, *args):
+        fut = Future()
+        self.calls.append((fut, fn, args))
+        return fut
+    def later(self):
+        deadline = time.monotonic() + 120
+        while "swarmsim.sweep.metrics" not in sys.modules and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.5)  # every task submitted by now
+        self.seen = "swarmsim.sweep.metrics" in sys.modules
+        for fut, fn, args in list(self.calls):
+            fut.set_result(fn(*args))
+
+spec = make_sweep({"scenario": "paper/case-2-2", "replicates": 4, "steps": 5, "reduce": True},
+                  "<test>")
+ex = Late()
+res = run_sweep(spec, sys.argv[1], executor=ex)
+print(ex.seen, int((res.points["state"] == "done").sum()))
+"""
+
+
+def test_the_points_rows_imports_come_before_the_first_result(tmp_path):
+    """The sweep's process imports scipy.stats (for the points' intervals, a second of CPU)
+    while its tasks run, not at the first point's end, when it takes a core from the pool's
+    workers; the executor here ends no task before that import (at most 120 s)."""
+    done = subprocess.run(
+        [sys.executable, "-c", IMPORT_BEFORE_RESULTS, str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split() == ["True", "1"]

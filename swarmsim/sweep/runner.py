@@ -174,6 +174,10 @@ def _run(
                 fut = executor.submit(run_task, task)
                 futures[fut] = (p.index, task.chunk)
                 by_point.setdefault(p.index, []).append(fut)
+        # what the points' rows need (scipy.stats, a second of CPU), imported now, while a
+        # pool's workers are still starting, rather than at the first point's end, when it
+        # would take a core from them
+        import swarmsim.sweep.metrics  # noqa: F401
         arrived: dict[int, dict[int, ChunkOutput]] = {}
         accs: dict[int, StatsAccumulator] = {}
         for fut in as_completed(futures):
