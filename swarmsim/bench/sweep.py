@@ -13,7 +13,9 @@ beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end 
 * a sweep's throughput against one run of the same total replicates (both reduced, both
   whole commands: ``swarmsim sweep`` of 4 points x R/4 on the default pool, ``swarmsim run
   --reduce``), R = 10^5: at R = 10^4 the reduced run takes well under two seconds and the
-  start of the pool's worker processes, not the sweep's throughput, made the figure;
+  start of the pool's worker processes, not the sweep's throughput, made the figure. Since
+  the run became faster (2.7-4.9 s at R = 10^5), the start weighs on that size too, so the
+  same comparison at R = 10^6 is shown beside it, not judged;
 * the vehicle level with ``workers = 2`` (this process and one pool worker) against 1,
   R = 800 replicates of 300 steps (about ten seconds on one worker; with R = 8, a fraction
   of a second of work, the pool's start was most of the 2-worker run and the figure
@@ -115,6 +117,32 @@ print(json.dumps({{"wall_s": time.perf_counter() - t}}))
     return _python(code)
 
 
+def _sweep_against_run(total: int, rounds: int) -> tuple[float, float]:
+    """Median wall times (s) of ``swarmsim run paper/case-2-2 -R total --reduce`` and of
+    ``swarmsim sweep`` of 4 points x total/4 replicates (reduced, chunks of at most 2,500),
+    in ``rounds`` alternating rounds."""
+    with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
+        sweep_file = Path(tmp) / "bench-sweep.toml"
+        per = total // 4
+        sweep_file.write_text(
+            'scenario = "paper/case-2-2"\n'
+            f"replicates = {per}\nseed = 1\nreduce = true\nchunk = {min(2500, per)}\n"
+            '[grid]\n"control.gain" = [0.7, 0.73, 0.75, 0.77]\n'
+        )
+        ones, manys = [], []
+        for k in range(rounds):
+            ones.append(
+                _command(
+                    ["run", "paper/case-2-2", "-R", str(total), "--reduce", "-q", "--out",
+                     f"{tmp}/run-{k}"]
+                )["wall_s"]
+            )  # fmt: skip
+            manys.append(
+                _command(["sweep", str(sweep_file), "-q", "--out", f"{tmp}/sweep-{k}"])["wall_s"]
+            )
+    return statistics.median(ones), statistics.median(manys)
+
+
 def run_benchmarks(quick: bool = False) -> list[dict]:
     """Measure the figures of the module docstring (``quick``: small sizes, not judged)."""
     rows: list[dict] = []
@@ -140,29 +168,10 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         f"alone {red['sim_s']:.2f} s",
     )
     sweep_reps = 4_000 if quick else 100_000
-    with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
-        sweep_file = Path(tmp) / "bench-sweep.toml"
-        per = sweep_reps // 4
-        sweep_file.write_text(
-            'scenario = "paper/case-2-2"\n'
-            f"replicates = {per}\nseed = 1\nreduce = true\nchunk = {min(2500, per)}\n"
-            '[grid]\n"control.gain" = [0.7, 0.73, 0.75, 0.77]\n'
-        )
-        ones, manys = [], []
-        for k in range(rounds):
-            ones.append(
-                _command(
-                    ["run", "paper/case-2-2", "-R", str(sweep_reps), "--reduce", "-q", "--out",
-                     f"{tmp}/run-{k}"]
-                )["wall_s"]
-            )  # fmt: skip
-            manys.append(
-                _command(["sweep", str(sweep_file), "-q", "--out", f"{tmp}/sweep-{k}"])["wall_s"]
-            )
-    one, many = statistics.median(ones), statistics.median(manys)
+    one, many = _sweep_against_run(sweep_reps, rounds)
     ratio = one / many
     row(
-        f"sweep 4 points x {per} vs one run of {sweep_reps} (reduced)",
+        f"sweep 4 points x {sweep_reps // 4} vs one run of {sweep_reps} (reduced)",
         ratio,
         "x",
         "sweep_ratio",
@@ -170,6 +179,21 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         f"run --reduce {one:.2f} s, sweep on {os.cpu_count()} workers {many:.2f} s (whole "
         f"commands, medians of {rounds} alternating rounds)",
     )
+    if not quick:
+        # Not judged: the same comparison ten times larger, where the pool's start (a second
+        # or two of imports and forking, which one run does not pay) weighs a tenth as much,
+        # so that the figure shows the sweep's throughput once running.
+        one, many = _sweep_against_run(10 * sweep_reps, 1)
+        rows.append(
+            bench_row(
+                f"sweep 4 points x {10 * sweep_reps // 4} vs one run of {10 * sweep_reps} "
+                "(reduced)",
+                one / many,
+                "x",
+                note=f"run --reduce {one:.2f} s, sweep {many:.2f} s (one round; not judged: "
+                "the judged row's size with the start of the pool a tenth as heavy)",
+            )
+        )
     vr, vs = (4, 30) if quick else (800, 300)
     v1s, v2s = [], []
     for _ in range(rounds):
