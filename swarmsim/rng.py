@@ -198,17 +198,8 @@ class ReplicateSeeds:
 
     def streams(self, a: int, count: int) -> list[dict[str, np.random.Generator]]:
         """The generators of replicates ``first + a .. first + a + count - 1``."""
-        pcg, gen, k = np.random.PCG64, np.random.Generator, len(self.names)
-        out = []
-        for j in range(a, a + count):
-            row, r = j * k, self.first + j
-            out.append(
-                {
-                    n: gen(pcg(ChildSeed(self.seed, (r, i), self.states[row + i])))
-                    for i, n in enumerate(self.names)
-                }
-            )
-        return out
+        per_stream = [self.generators(n, a, count) for n in self.names]
+        return [dict(zip(self.names, gens, strict=True)) for gens in zip(*per_stream, strict=True)]
 
 
 def scenario_stream(seed: int, purpose: str) -> np.random.Generator:
