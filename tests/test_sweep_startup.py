@@ -1,8 +1,9 @@
 """What a sweep imports before its first task runs (issue 10, item 8: a sweep's throughput
 against one run's). The pool's forkserver imports :data:`swarmsim.processes.PRELOAD` (and
 loads the kernels) before any worker starts, and the parent imports the sweep before it
-submits a task, so both stay free of what only the parent needs later (scipy.stats for the points' confidence intervals). The time itself is
-measured by ``swarmsim bench --suite sweep``, never here."""
+submits a task, so both stay free of what only the parent needs later (scipy.stats for the
+points' confidence intervals). The time itself is measured by ``swarmsim bench --suite sweep``,
+never here."""
 
 from __future__ import annotations
 

@@ -4,8 +4,9 @@ batch's uniforms drawn into a small buffer and stepped by the numba loop of
 
 Why batches on threads rather than one parallel kernel over every replicate: the draws
 (NumPy's PCG64 numbers, compiled in :mod:`swarmsim.aggregate.draws`, which releases the GIL:
-no Generator object per replicate) then run on every core as well, a batch's uniforms stay in the cache between being drawn and being read (drawing all
-replicates' uniforms first meant writing and reading 72 MB of fresh memory at R = 10^4), and
+no Generator object per replicate) then run on every core as well, a batch's uniforms stay
+in the cache between being drawn and being read (drawing all replicates' uniforms first meant
+writing and reading 72 MB of fresh memory at R = 10^4), and
 the threads, not the caller, touch the output first, so its pages are faulted in on every
 core at once.
 

@@ -18,8 +18,9 @@ range reduction of atan, the actuator's draw) become selects; the ones that do n
 normalizer, K = 1) are taken outside those loops, by calling the law with its code as a
 constant. The compensator output of Procedure 2 runs over a PP's (H, b) history lag by lag,
 the replicates inside (:func:`~swarmsim.theory.compensator.compensator_output_lanes`; called
-per replicate on strided history slices it kept the compensated loop scalar). Division follows IEEE (``error_model="numpy"``): a zero-divisor check would keep the
-loops scalar, and no division of the laws sees a zero divisor on a path it takes.
+per replicate on strided history slices it kept the compensated loop scalar). Division
+follows IEEE (``error_model="numpy"``): a zero-divisor check would keep the loops scalar, and
+no division of the laws sees a zero divisor on a path it takes.
 
 The laws it applies (the guidance with its normalizer and dead zone, the compensator output,
 the actuator's draw) are not written here: it calls their one definition, compiled

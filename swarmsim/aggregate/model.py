@@ -11,11 +11,12 @@ One step of replicate ``r`` (NOTES.md, eqs. 3, 8, 12, 34):
 
 Two backends do this, with the same numbers for the same seed (tests hold them to each other
 bit for bit): the compiled numba loop (:mod:`~swarmsim.aggregate.compiled`, the default; one
-pass over each replicate's state per step, batches of replicates on every core) and the NumPy reference
-(:mod:`~swarmsim.aggregate.reference`; whole-array steps over the replicate axis, no Python
-loop over replicates or routes). Both precompute a :class:`~swarmsim.aggregate.plan.StepPlan`
-and return an :class:`~swarmsim.aggregate.result.AggregateResult` with ``(R, T+1, 2N)``
-levels. Memory is ``O(T N R + D N R + M)``: no dense ``2N x M`` matrix.
+pass over each replicate's state per step, batches of replicates on every core) and the NumPy
+reference (:mod:`~swarmsim.aggregate.reference`; whole-array steps over the replicate axis, no
+Python loop over replicates or routes). Both precompute a
+:class:`~swarmsim.aggregate.plan.StepPlan` and return an
+:class:`~swarmsim.aggregate.result.AggregateResult` with ``(R, T+1, 2N)`` levels. Memory
+is ``O(T N R + D N R + M)``: no dense ``2N x M`` matrix.
 """
 
 from __future__ import annotations
