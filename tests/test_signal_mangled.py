@@ -74,3 +74,37 @@ def test_a_signal_of_an_earlier_command_is_forgotten(monkeypatch, handlers):
 
     with pytest.raises(TypeError, match="a plain bug"):
         _main(monkeypatch, broken)
+
+
+#: ``python -m`` of a module whose command is interrupted inside ``exec`` of a string (as an
+#: import that defines a dataclass can be) and answers the interrupt as a stop.
+INTERRUPTED_IN_EXEC = """
+import argparse, sys
+from swarmsim.cli import main as cli
+
+def run(args):
+    exec("raise KeyboardInterrupt")  # a Ctrl-C while an exec'd definition runs
+
+class Parser:
+    def parse_args(self, argv):
+        return argparse.Namespace(quiet=False, func=run)
+
+cli.build_parser = lambda argv: Parser()
+sys.exit(cli.console())
+"""
+
+
+def test_an_interrupt_inside_exec_exits_130_not_killed_by_sigint(tmp_path):
+    # Seen in CI's fault suite: `python -m swarmsim.cli.main` stopped by SIGINT while writing
+    # printed that it was interrupted and returned 130, yet ended killed by SIGINT (-2):
+    # CPython remembered the interrupt that left an exec and re-raised the signal at exit.
+    import subprocess
+    import sys
+
+    (tmp_path / "interrupted_in_exec.py").write_text(INTERRUPTED_IN_EXEC)
+    done = subprocess.run(
+        [sys.executable, "-m", "interrupted_in_exec"], cwd=tmp_path, capture_output=True,
+        text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 130, done.stderr
+    assert "interrupted; nothing half-written" in done.stderr

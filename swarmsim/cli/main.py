@@ -186,11 +186,21 @@ def console() -> int:
     teardown, so a SIGTERM then would kill a process that did everything right (status -15
     instead of 0); there is nothing left for it to stop. Not done by :func:`main` itself:
     a program that calls it keeps its own signal handling.
+
+    A Ctrl-C that :func:`main` answered must not also end the process as killed by SIGINT
+    (status -2 instead of the 130 it returned). CPython (seen on 3.11) records a
+    KeyboardInterrupt that propagates out of code run by ``exec`` of a string (which
+    ``dataclasses`` and ``namedtuple`` use to define methods, so an import can be such code)
+    as "the program ended on an uncaught KeyboardInterrupt", even when it is caught further
+    up, and under ``python -m`` it then raises SIGINT against itself at exit. The record is
+    cleared when the next ``exec`` of a string begins: an empty one, once the command is
+    over, clears it.
     """
     try:
         return main()
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        exec("pass")  # resets the interpreter's note of an interrupt (see above)
 
 
 if __name__ == "__main__":
