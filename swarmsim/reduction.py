@@ -444,6 +444,31 @@ class QuantileSketch:
         self.nans += other.nans
         return self
 
+    def __getstate__(self) -> dict:
+        """What pickling sends (a sweep's task result, to another process): the windows
+        folded into the octave rows first (no count changes), then the rows in use as their
+        nonzero counts with their places, not the whole pool (of a chunk of 2,500 replicates
+        of the paper's cycle: 46,000 nonzero counts in 4,464 rows of 128, 0.37 MB instead of
+        2.3 MB). The windows and scratch arrays stay behind: a sketch that receives more
+        values places its windows again on its next block, which changes no count."""
+        self._fold()
+        state = dict(self.__dict__)
+        rows = max(1, int(self.state[0]))
+        counts = self.pool[:rows].ravel()
+        places = np.flatnonzero(counts)
+        places = places.astype(np.int32 if counts.size < 2**31 else np.int64)
+        state["pool"] = (rows, places, counts[places])
+        for name in ("base", "win", "slot", "outside"):
+            state[name] = None
+        state["since"] = 0
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        rows, places, values = state["pool"]
+        pool = np.zeros((rows, _SUB), np.int32)
+        pool.ravel()[places] = values
+        self.__dict__.update({**state, "pool": pool})
+
     def compact(self) -> QuantileSketch:
         """A copy without the spare capacity (to send to another process)."""
         self._fold()
@@ -530,11 +555,15 @@ class QuantileSketch:
 
 @dataclass
 class ChunkStats:
-    """What a chunk of consecutive replicates contributes: per block (in replicate order) its
-    count, mean and M2 per cell, and the chunk's quantile sketch.
+    """What a chunk of consecutive replicates contributes: the count, mean and M2 per cell of
+    its blocks (in replicate order) or of subtrees of them, and the chunk's quantile sketch.
 
-    ``counts`` ``(blocks,)``, ``means`` and ``m2s`` ``(blocks, cells)``; ``shape`` the cell
-    grid ``(T+1, 2N)``.
+    Item ``i`` is made of ``sizes[i]`` consecutive blocks (all 1 as a chunk is reduced;
+    ``None`` means so): ``counts[i]`` replicates, ``means[i]`` and ``m2s[i]`` ``(cells,)``.
+    ``shape`` is the cell grid ``(T+1, 2N)``. :meth:`premerged` merges the blocks into the
+    subtrees of the merge tree that lie within the chunk, which depend on where its blocks
+    stand among all blocks: ``offset``, the number of blocks of the chunks before it (None
+    while every item is one block, which fits anywhere).
     """
 
     shape: tuple[int, int]
@@ -542,6 +571,61 @@ class ChunkStats:
     means: np.ndarray
     m2s: np.ndarray
     sketch: QuantileSketch
+    sizes: np.ndarray | None = None
+    offset: int | None = None
+
+    def block_sizes(self) -> np.ndarray:
+        """Blocks per item (int64)."""
+        if self.sizes is None:
+            return np.ones(self.counts.size, np.int64)
+        return np.asarray(self.sizes, np.int64)
+
+    def premerged(self, offset: int) -> ChunkStats:
+        """The same statistics with the chunk's blocks merged into the largest subtrees of the
+        merge tree (:class:`StatsAccumulator`) that lie within it, for a chunk whose first
+        block is block ``offset`` of all (the blocks of the chunks before it).
+
+        The tree is a binary counter: a subtree covers ``2^k`` blocks from a multiple of
+        ``2^k``. Items cut that way and built as the counter builds them enter the counter as
+        its own merges would (an item of ``2^k`` blocks at such a place meets only items of
+        at least its size below it), so the merged figures are the same bits as those of the
+        blocks one by one. A chunk of ``B`` blocks then sends at most about ``2 log2(B)``
+        items instead of ``B`` (a sweep's task result crosses between processes)."""
+        offset = int(offset)
+        if offset < 0:
+            raise ValueError(f"offset = {offset}: must be >= 0")
+        if self.sizes is not None and (self.block_sizes() != 1).any():
+            raise ValueError("the chunk's statistics are merged already")
+        blocks = self.counts.size
+        sizes, counts, means, m2s = [], [], [], []
+        at, end = offset, offset + blocks
+        while at < end:
+            size = 1
+            while at % (2 * size) == 0 and at + 2 * size <= end:
+                size *= 2
+            stack: list[tuple[int, tuple]] = []
+            for j in range(at - offset, at - offset + size):
+                item = (1, (int(self.counts[j]), self.means[j], self.m2s[j]))
+                while stack and stack[-1][0] == item[0]:
+                    width, left = stack.pop()
+                    item = (width + item[0], _chan(left, item[1]))
+                stack.append(item)
+            ((_, (n, mean, m2)),) = stack  # 2^k blocks: one complete subtree
+            sizes.append(size)
+            counts.append(n)
+            means.append(mean)
+            m2s.append(m2)
+            at += size
+        cells = self.means.shape[1] if self.means.ndim == 2 else 0
+        return ChunkStats(
+            self.shape,
+            np.asarray(counts, np.int64),
+            np.array(means).reshape(len(means), cells),
+            np.array(m2s).reshape(len(m2s), cells),
+            self.sketch,
+            np.asarray(sizes, np.int64),
+            offset,
+        )
 
 
 class BlockReducer:
@@ -700,12 +784,15 @@ class StatsAccumulator:
 
     Block moments enter one tree over all blocks in replicate order (a binary counter):
     memory holds one mean/M2 pair per tree level plus the chunks that arrived ahead of their
-    turn. Sketches are added as they arrive (exact integer counts, any order)."""
+    turn. A chunk's items may be single blocks or the subtrees :meth:`ChunkStats.premerged`
+    made of them (for the place the chunk holds: checked). Sketches are added as they arrive
+    (exact integer counts, any order)."""
 
     def __init__(self) -> None:
         self._next = 0
         self._ahead: dict[int, ChunkStats] = {}
         self._stack: list[tuple[int, tuple]] = []  # (blocks, (n, mean, M2))
+        self._blocks = 0  # blocks merged so far
         self._sketch: QuantileSketch | None = None
         self._shape: tuple[int, int] | None = None
 
@@ -721,13 +808,24 @@ class StatsAccumulator:
         self._ahead[index] = stats
         while self._next in self._ahead:
             chunk = self._ahead.pop(self._next)
+            if chunk.offset is not None and chunk.offset != self._blocks:
+                raise ValueError(
+                    f"chunk {self._next} was merged for a place after {chunk.offset} blocks, "
+                    f"but {self._blocks} blocks come before it"
+                )
             self._next += 1
-            for i in range(chunk.counts.size):
-                item = (1, (int(chunk.counts[i]), chunk.means[i], chunk.m2s[i]))
+            sizes = chunk.block_sizes()
+            for i in range(sizes.size):
+                item = (int(sizes[i]), (int(chunk.counts[i]), chunk.means[i], chunk.m2s[i]))
+                if self._stack and self._stack[-1][0] < item[0]:  # (offset checked above)
+                    raise ValueError(
+                        f"chunk {self._next - 1}: item of {item[0]} blocks out of place"
+                    )
                 while self._stack and self._stack[-1][0] == item[0]:
                     size, left = self._stack.pop()
                     item = (size + item[0], _chan(left, item[1]))
                 self._stack.append(item)
+                self._blocks += int(sizes[i])
 
     def result(self) -> LevelStats:
         if self._ahead or not self._stack:

@@ -79,6 +79,10 @@ def _key_values(spec: SweepSpec, point: Point) -> dict[str, Any]:
 
 
 def _tasks(spec: SweepSpec, point: Point, threads: int | None) -> list[Task]:
+    from swarmsim.reduction import BLOCK
+
+    chunks = spec.chunks()
+    before = np.cumsum([0] + [-(-count // BLOCK) for _, count in chunks[:-1]])
     return [
         Task(
             point=point.index,
@@ -95,8 +99,9 @@ def _tasks(spec: SweepSpec, point: Point, threads: int | None) -> list[Task]:
             fleet=spec.fleet,
             reduce=spec.reduce,
             threads=threads,
+            blocks_before=int(before[c]),
         )
-        for c, (first, count) in enumerate(spec.chunks())
+        for c, (first, count) in enumerate(chunks)
     ]
 
 

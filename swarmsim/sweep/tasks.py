@@ -25,7 +25,9 @@ class Task:
 
     ``table`` is the point's scenario table (overrides applied, validated when the sweep was
     loaded); ``threads`` the numba threads the task may use (its worker's share of the cores;
-    None leaves numba's setting).
+    None leaves numba's setting). ``blocks_before``: the reduction's blocks
+    (:data:`swarmsim.reduction.BLOCK` replicates) of the point's chunks before this one,
+    where a reduced task's blocks stand in the point's merge tree.
     """
 
     point: int
@@ -42,6 +44,7 @@ class Task:
     fleet: int | None = None
     reduce: bool = False
     threads: int | None = None
+    blocks_before: int = 0
 
 
 @dataclass
@@ -79,6 +82,8 @@ def run_task(task: Task) -> ChunkOutput:
         stats, metrics, design = stream_reduce(
             scenario, task.first, task.count, task.seed, task.steps
         )
+        # merged here as far as the tree allows: the result crosses to another process
+        stats = stats.premerged(task.blocks_before)
         out = ChunkOutput(task.point, task.chunk, task.first, metrics, design=design, stats=stats)
         out.wall_s = time.perf_counter() - t0
         return out
@@ -121,7 +126,7 @@ def run_task(task: Task) -> ChunkOutput:
     if task.reduce:
         from swarmsim.reduction import reduce_levels
 
-        out.stats = reduce_levels(np.asarray(result.levels))
+        out.stats = reduce_levels(np.asarray(result.levels)).premerged(task.blocks_before)
     else:
         # the scenario object is rebuilt by the receiver: it need not travel back
         result.scenario = None
