@@ -11,8 +11,8 @@ beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end 
   (:func:`swarmsim.cli.run_reduce.reduce_replicates`: batches streamed, reduced to per-step
   statistics and per-replicate metrics, dropped), beside the same replicates only streamed;
 * a sweep's throughput against one run of the same total replicates (both reduced, both
-  whole commands: ``swarmsim sweep`` of 4 points x R/4 on the default pool, ``swarmsim run
-  --reduce``), R = 10^5: at R = 10^4 the reduced run takes well under two seconds and the
+  whole commands, each timed from before its import, :func:`_command`: ``swarmsim sweep`` of
+  4 points x R/4 on the default pool, ``swarmsim run --reduce``), R = 10^5: at R = 10^4 the reduced run takes well under two seconds and the
   start of the pool's worker processes, not the sweep's throughput, made the figure. Since
   the run became faster (2.7-4.9 s at R = 10^5), the start weighs on that size too, so the
   same comparison at R = 10^6 is shown beside it, not judged;
@@ -59,16 +59,24 @@ def _python(code: str) -> dict:
 
 
 def _command(args: list[str]) -> dict:
-    """Wall time and peak memory of a ``swarmsim`` command in its own process: the larger of
-    the process's own high-water mark (``VmHWM``) and its children's ``ru_maxrss`` (worker
-    processes forked by the forkserver, which starts small, so theirs is their own)."""
+    """Wall time and peak memory of a ``swarmsim`` command in its own process.
+
+    The time runs from before the command's import (``swarmsim.cli.main``, which loads
+    nothing heavy) to its return: each command pays for what it loads, the run for its model
+    and kernels, the sweep for its pool's start (whose forkserver loads the same), which is
+    what a user waits for; only the interpreter's own start, the same for every command, is
+    left out. (Until session 7 the clock started after an import of :mod:`swarmsim.memory`,
+    which loads the aggregate model: 0.8-0.9 s of a run's imports were off its clock while
+    the sweep's pool paid them on its.) The memory is the larger of the process's own
+    high-water mark (``VmHWM``) and its children's ``ru_maxrss`` (worker processes forked by
+    the forkserver, which starts small, so theirs is their own)."""
     code = (
         "import json, resource, sys, time\n"
-        "from swarmsim.cli.main import main\n"
-        "from swarmsim.memory import peak_resident_bytes\n"
         "t = time.perf_counter()\n"
+        "from swarmsim.cli.main import main\n"
         f"rc = main({args!r})\n"
         "wall = time.perf_counter() - t\n"
+        "from swarmsim.memory import peak_resident_bytes\n"
         "rss = max(peak_resident_bytes() / 2**20,"
         " resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)\n"
         "print(json.dumps({'rc': rc, 'wall_s': wall, 'peak_rss_mib': rss}))\n"
