@@ -127,14 +127,14 @@ print(json.dumps({{"wall_s": time.perf_counter() - t}}))
 
 def _sweep_against_run(total: int, rounds: int) -> tuple[float, float]:
     """Median wall times (s) of ``swarmsim run paper/case-2-2 -R total --reduce`` and of
-    ``swarmsim sweep`` of 4 points x total/4 replicates (reduced, chunks of at most 2,500),
+    ``swarmsim sweep`` of 4 points x total/4 replicates (reduced, the default chunk),
     in ``rounds`` alternating rounds."""
     with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
         sweep_file = Path(tmp) / "bench-sweep.toml"
         per = total // 4
         sweep_file.write_text(
             'scenario = "paper/case-2-2"\n'
-            f"replicates = {per}\nseed = 1\nreduce = true\nchunk = {min(2500, per)}\n"
+            f"replicates = {per}\nseed = 1\nreduce = true\n"
             '[grid]\n"control.gain" = [0.7, 0.73, 0.75, 0.77]\n'
         )
         ones, manys = [], []

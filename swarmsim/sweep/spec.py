@@ -8,7 +8,7 @@
     seed = 7                        # default: each point's scenario seed
     steps = 300                     # default: the scenario's
     reduce = false                  # true: per-step statistics instead of trajectories
-    chunk = 512                     # replicates per task (default 512; vehicle level 10)
+    chunk = 4096                    # replicates per task (default: from the work, see below)
     [grid]                          # the cartesian product of these lists
     "control.gain" = [0.5, 0.75]
     "transport.delay" = [3, 5]
@@ -19,6 +19,14 @@
 numbered from 0: the grid's first (last key varying fastest), then ``[[points]]`` in file
 order. Every point is validated like a scenario file when the sweep is loaded, so a
 bad value fails the sweep before anything runs, naming the point, the key and the value.
+
+The default ``chunk`` (:func:`default_chunk`) follows the size of the work: at the vehicle
+level 10 replicates; for the aggregate model about :data:`TASK_WORK` buffer-steps per task (a
+tenth of a second or so on one core: a task's fixed cost, a few milliseconds, stays small
+beside it), with full trajectories at most :data:`TASK_LEVEL_BYTES` of levels per task, and
+at most a ``MIN_TASKS``-th of the sweep's replicates so that every worker gets tasks; reduced,
+a multiple of the 64-replicate blocks (so that a point's statistics are those of ``run
+--reduce`` to the bit).
 """
 
 from __future__ import annotations
@@ -38,14 +46,52 @@ from swarmsim.scenario.checks import Checker
 from swarmsim.scenario.model import Scenario
 from swarmsim.sweep.overrides import apply_overrides
 
-__all__ = ["MODELS", "Point", "SweepSpec", "load_sweep", "make_sweep", "resolve_sweep"]
+__all__ = [
+    "MODELS",
+    "Point",
+    "SweepSpec",
+    "default_chunk",
+    "load_sweep",
+    "make_sweep",
+    "resolve_sweep",
+]
 
 MODELS = ("aggregate", "vehicle")
-#: Default replicates per task. Fixed by the sweep, not by the executor: reduced statistics
-#: are merged chunk by chunk, and the same chunks give the same bits on any executor. A
-#: multiple of the 64-replicate blocks whose means are merged in a fixed tree, so that a
-#: reduced point's statistics are those of ``run --reduce`` to the bit.
-DEFAULT_CHUNK = {"aggregate": 512, "vehicle": 10}
+#: Default replicates per task at the vehicle level (a replicate is a SimPy run: seconds).
+VEHICLE_CHUNK = 10
+#: Buffer-steps (replicates x steps x buffers) a default task of the aggregate model holds:
+#: about 0.1 s of one core (case 2-2 streams 2-3e8 buffer-steps/s on one), against a fixed
+#: cost of a few milliseconds per task (building the point's scenario and design, sending
+#: the result back).
+TASK_WORK = 30_000_000
+#: Bytes of levels (float64) a default task with full trajectories may hold.
+TASK_LEVEL_BYTES = 128 * 2**20
+#: A default chunk leaves the sweep at least this many tasks (all points together).
+MIN_TASKS = 8
+#: Replicates of the reductions' blocks (swarmsim.reduction.BLOCK, not imported here: this
+#: module is loaded by every pool worker, the reductions only by reducing ones).
+_BLOCK = 64
+
+
+def default_chunk(model: str, reduce: bool, replicates: int, points: int, cells: int) -> int:
+    """Replicates per task when the sweep file sets no ``chunk``; ``cells``: the largest
+    point's steps x buffers. Fixed by the sweep file, not by the executor or the machine:
+    the same chunks give the same bits on any executor (and the chunk enters the sweep's
+    fingerprint, so a sweep resumes only with its own)."""
+    if model == "vehicle":
+        return VEHICLE_CHUNK
+    chunk = TASK_WORK // max(1, cells)
+    if not reduce:
+        chunk = min(chunk, TASK_LEVEL_BYTES // (8 * max(1, cells)))
+    chunk = min(chunk, -(-replicates * points // MIN_TASKS))
+    block = _BLOCK if reduce else 1  # reduced: whole blocks
+    chunk = max(block, chunk // block * block)
+    # as many tasks per point, of sizes as even as whole blocks allow (not a short last one)
+    tasks = -(-replicates // chunk)
+    even = -(-replicates // tasks)
+    return -(-even // block) * block
+
+
 _KEYS = (
     "scenario",
     "model",
@@ -190,7 +236,7 @@ def make_sweep(
     reduce = table.get("reduce", False)
     if not isinstance(reduce, bool):
         ctx.fail("reduce", reduce, "true or false")
-    chunk = ctx.integer("chunk", table.get("chunk", DEFAULT_CHUNK[model]), minimum=1)
+    chunk = None if "chunk" not in table else ctx.integer("chunk", table["chunk"], minimum=1)
     mode = fleet = None
     if model == "aggregate":
         for key in ("mode", "fleet"):
@@ -217,6 +263,11 @@ def make_sweep(
         where = f"{source}, point {index}"
         scenario, new = apply_overrides(base_table, over, where)
         points.append(Point(index, over, scenario, new))
+    if chunk is None:
+        cells = max(
+            ((steps or p.scenario.steps) * p.scenario.factory.n_buffers for p in points), default=1
+        )
+        chunk = default_chunk(model, reduce, replicates, len(points), cells)
     return SweepSpec(
         source=source,
         scenario_name=scenario_name,
