@@ -222,6 +222,25 @@ def test_another_sweep_is_not_resumed_into_a_directory(sweep_file, tmp_path):
         run_sweep(other, tmp_path / "mine", workers=1)
 
 
+def test_a_sweep_begun_with_another_chunk_says_which_chunk_resumes_it(tmp_path):
+    """A sweep started with chunks of 512 (the fixed default before it followed the work) and
+    started again without ``chunk`` is the same sweep in other chunks: refused, and told how
+    to resume it."""
+    table = {"scenario": "paper/case-2-2", "replicates": 3, "steps": 5}
+    table["grid"] = {"control.gain": [0.5, 0.6]}
+    out = tmp_path / "out"
+    run_sweep(make_sweep({**table, "chunk": 512}, "s.toml"), out, workers=1)
+    now = make_sweep(table, "s.toml")
+    assert now.chunk != 512
+    with pytest.raises(SwarmsimError, match="set chunk = 512 in the sweep file to resume it"):
+        run_sweep(now, out, workers=1)
+    assert run_sweep(make_sweep({**table, "chunk": 512}, "s.toml"), out, workers=1).ok
+    # another sweep altogether gets no such hint
+    with pytest.raises(SwarmsimError, match="name another --out") as err:
+        run_sweep(make_sweep({**table, "replicates": 4}, "s.toml"), out, workers=1)
+    assert "set chunk" not in str(err.value)
+
+
 def test_dask_missing_says_how_to_install(monkeypatch, sweep_file, tmp_path, capsys):
     import builtins
 

@@ -22,6 +22,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -84,10 +85,21 @@ class SweepStore:
             except (OSError, ValueError) as exc:
                 raise SwarmsimError(f"{manifest}: unreadable ({exc}); name another --out") from None
             if old.get("fingerprint") != self.spec.fingerprint():
+                hint = ""
+                chunk = old.get("chunk")
+                if isinstance(chunk, int) and chunk != self.spec.chunk and chunk >= 1:
+                    # the default chunk follows the work since session 7 (it was 512)
+                    same = replace(self.spec, chunk=chunk).fingerprint() == old["fingerprint"]
+                    if same:
+                        hint = (
+                            f"; it is this sweep in chunks of {chunk} replicates, not "
+                            f"{self.spec.chunk}: set chunk = {chunk} in the sweep file to "
+                            "resume it"
+                        )
                 raise SwarmsimError(
                     f"--out {out}: holds another sweep's results (sweep file "
                     f"{old.get('sweep_file')!r}, fingerprint {old.get('fingerprint')}, this one "
-                    f"{self.spec.fingerprint()}); name another --out to keep both"
+                    f"{self.spec.fingerprint()}){hint or '; name another --out to keep both'}"
                 )
 
     def _lock(self) -> None:
