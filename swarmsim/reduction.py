@@ -231,23 +231,43 @@ def _count_outside(x, slot, outside, at, keys, slots, used, pool, state):  # pra
 def _fold_windows(base, win, c0, keys, slots, used, pool, state):  # pragma: no cover
     """Move the counts of the windows of cells ``c >= c0`` into their octave rows (and
     clear them). Returns -1 when done, or the cell that found no room for a new octave
-    (nothing of it moved yet: grow, call again from it)."""
+    (nothing of it moved yet: grow, call again from it).
+
+    A window (WINDOW < 2^MANTISSA_BITS buckets) spans at most two octaves: each is looked
+    up (added) once, the lower first, and only if one of its buckets holds a count, the
+    order and the octaves in which counting bucket by bucket would add them; then the
+    window's part in each octave is added to its row as one run of counts."""
     cells = base.shape[0]
     rows = pool.shape[0]
     for c in range(c0, cells):
         at = base[c]
-        for k in range(WINDOW):
-            octave = (at + k) >> MANTISSA_BITS
-            if win[c, k] > 0 and _find_or_add(c, octave, keys, slots, used, state, rows) < 0:
-                return c
-        for k in range(WINDOW):
-            n = win[c, k]
-            if n > 0:
-                key = at + k
-                row = _find_or_add(c, key >> MANTISSA_BITS, keys, slots, used, state, rows)
-                pool[row, key & _MASK] += n
-                win[c, k] = 0
-        win[c, WINDOW] = 0  # (the values outside: counted in the rows already)
+        low = at >> MANTISSA_BITS
+        split = min(((low + 1) << MANTISSA_BITS) - at, WINDOW)  # buckets in the lower octave
+        # (slices, indices from 0: numba's negative-index check would keep the loops scalar)
+        lower = win[c, :split]
+        upper = win[c, split:WINDOW]
+        any_low = False
+        for k in range(lower.size):
+            any_low |= lower[k] > 0
+        any_high = False
+        for k in range(upper.size):
+            any_high |= upper[k] > 0
+        if any_low and _find_or_add(c, low, keys, slots, used, state, rows) < 0:
+            return c
+        if any_high and _find_or_add(c, low + 1, keys, slots, used, state, rows) < 0:
+            return c
+        if any_low:
+            row = _find_or_add(c, low, keys, slots, used, state, rows)
+            dst = pool[row, at & _MASK :]
+            for k in range(lower.size):
+                dst[k] += lower[k]
+        if any_high:
+            dst = pool[_find_or_add(c, low + 1, keys, slots, used, state, rows)]
+            for k in range(upper.size):
+                dst[k] += upper[k]
+        clear = win[c]
+        for k in range(clear.size):  # (clear[WINDOW], the values outside: in the rows)
+            clear[k] = 0
     return -1
 
 
@@ -683,7 +703,7 @@ SLAB = 4 * BLOCK
 
 def stream_reduce(
     scenario, first: int, count: int, seed: int | None, steps: int | None, progress=None,
-    threads: int | None = None,
+    threads: int | None = None, design=None,
 ):  # fmt: skip
     """``(ChunkStats, per-replicate metrics, design)`` of replicates ``first ..
     first + count - 1`` of the aggregate model, streamed
@@ -692,7 +712,8 @@ def stream_reduce(
     its metrics (:class:`swarmsim.metrics.MetricSpec`, mass balance included) into its rows;
     then it is dropped. The same figures, bit for bit, as :func:`reduce_levels` and
     ``swarmsim.sweep.metrics.replicate_metrics`` of ``simulate_aggregate``'s levels, on any
-    number of ``threads`` (default numba's)."""
+    number of ``threads`` (default numba's). ``design``: the scenario's design when already
+    known (the one a previous chunk returned), else it is computed."""
     from swarmsim.aggregate import stream_aggregate
     from swarmsim.metrics import MetricSpec
 
@@ -708,7 +729,7 @@ def stream_reduce(
 
     run = stream_aggregate(
         scenario, count, seed, steps, first_replicate=first, on_batch=on_batch,
-        progress=progress, threads=threads,
+        progress=progress, threads=threads, design_override=design,
     )  # fmt: skip
     return reducer.result(), spec.frame(values, first), run.design
 

@@ -26,11 +26,13 @@ from swarmsim.io import write_json, write_parquet, write_text
 __all__ = ["REDUCE_CHUNK", "reduce_replicates", "run_reduced"]
 
 #: Replicates streamed per call of the step loop (their per-block means and M2, 58 kB per
-#: block of 64 for the paper's cycle, are held until the chunk ends). A multiple of the
-#: reduction's block (64 replicates), so the merged statistics are those of any other such
-#: chunking, bit for bit; fixed (not chosen from the machine) so that they depend only on
-#: seed and replicates.
-REDUCE_CHUNK = 8192
+#: block of 64 for the paper's cycle, are held until the chunk ends: 15 MB per chunk). A
+#: multiple of the reduction's block (64 replicates), so the merged statistics are those of
+#: any other such chunking, bit for bit; fixed (not chosen from the machine) so that they
+#: depend only on seed and replicates. Large enough that 10^4 replicates are one call: each
+#: call costs a few milliseconds that no thread shares (the plan, the sketches' fold and
+#: merge, the metrics table) and ends with one thread idle while the other ends its batch.
+REDUCE_CHUNK = 16384
 
 
 def reduce_replicates(scenario, replicates: int, seed: int, steps: int, progress=None):
@@ -43,7 +45,10 @@ def reduce_replicates(scenario, replicates: int, seed: int, steps: int, progress
     design = None
     for k, first in enumerate(range(0, replicates, REDUCE_CHUNK)):
         count = min(REDUCE_CHUNK, replicates - first)
-        stats, per, design = stream_reduce(scenario, first, count, seed, steps, progress)
+        # the design of the first chunk for the others (its check is the same each time)
+        stats, per, design = stream_reduce(
+            scenario, first, count, seed, steps, progress, design=design
+        )
         acc.add(k, stats)
         metrics.append(per)
     return acc.result(), pd.concat(metrics, ignore_index=True), design
