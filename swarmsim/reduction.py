@@ -177,12 +177,24 @@ def _count_slots(slot, win):  # pragma: no cover - compiled
     """``win[c, slot[r, c]] += 1`` for every value of the block: row by row, so that
     consecutive counts go to different cells and an increment never waits for the one
     before it (a cell's values fall into a handful of buckets: counted one after another,
-    each increment of a bucket would wait for the last). A window (WINDOW + 1 counts) takes
-    128 bytes: the windows of all cells of the cycle stay in the core's cache."""
+    each increment of a bucket would wait for the last), two rows side by side (two
+    independent increments per cell). A window (WINDOW + 1 counts) takes 128 bytes: the
+    windows of all cells of the cycle stay in the core's cache. The offsets are unsigned
+    (``0 <= slot <= WINDOW``): numba's check for a negative index (a select per count)
+    is left out."""
     b, cells = slot.shape
-    for r in range(b):
+    flat = win.reshape(-1)
+    for r in range(0, b - 1, 2):
+        p = slot[r]
+        q = slot[r + 1]
         for c in range(cells):
-            win[c, slot[r, c]] += 1
+            at = np.uint64(c * (WINDOW + 1))
+            flat[at + np.uint64(np.uint8(p[c]))] += 1
+            flat[at + np.uint64(np.uint8(q[c]))] += 1
+    if b % 2:
+        p = slot[b - 1]
+        for c in range(cells):
+            flat[np.uint64(c * (WINDOW + 1)) + np.uint64(np.uint8(p[c]))] += 1
 
 
 @njit(cache=True, nogil=True)
