@@ -224,6 +224,18 @@ def _stay_below(s, start, end, tol):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _any_negative(lv):  # pragma: no cover - compiled
+    """Whether any value of ``lv`` is below 0 (NaN is not), in one flat pass that
+    vectorizes (the count of negative steps, a short loop per step, takes 2-3 times as
+    long, and most replicates have no negative level at all)."""
+    flat = lv.ravel()  # a view of a C-contiguous array (a copy otherwise)
+    count = 0
+    for i in range(flat.size):
+        count += flat[i] < 0.0
+    return count > 0
+
+
+@njit(cache=True, nogil=True)
 def block_metrics(
     levels, transit, expected, consensus, initial_mean, lo, hi, ds, tol, out
 ):  # pragma: no cover - compiled
@@ -258,11 +270,12 @@ def block_metrics(
         lv = levels[r]
         _spread_series(lv, total, s)
         negative = 0
-        for t in range(t1):
-            below = False
-            for j in range(n):
-                below |= lv[t, j] < 0.0
-            negative += below
+        if _any_negative(lv):  # (rare: the steps are counted only then)
+            for t in range(t1):
+                below = False
+                for j in range(n):
+                    below |= lv[t, j] < 0.0
+                negative += below
         if balance:
             err = 0.0
             for t in range(t1):
