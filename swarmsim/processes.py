@@ -48,6 +48,10 @@ T = TypeVar("T")
 #: default): the tasks' modules and the aggregate kernels, loaded (:mod:`swarmsim.sweep.preload`).
 #: A preload applies when this process starts the forkserver; one started earlier keeps its own.
 PRELOAD = ["__main__", "swarmsim.sweep.preload"]
+#: Imported by every forkserver started here before and after its preload: SIGINT ignored
+#: while it imports (a terminal's Ctrl-C reaches it too), then the default handler back.
+HOLD_INTERRUPTS = "swarmsim.forkserver.hold"
+RELEASE_INTERRUPTS = "swarmsim.forkserver.release"
 
 
 def cores() -> int:
@@ -76,7 +80,10 @@ def start_forkserver(preload: Sequence[str] = PRELOAD) -> None:
     the first worker it is asked for waits for the end of those imports."""
     if start_method() != "forkserver":
         return
-    multiprocessing.forkserver.set_forkserver_preload(list(preload))
+    # a Ctrl-C during the preload is the command's to answer, not the forkserver's to print
+    # (swarmsim.forkserver); the "__main__" entry is imported before the others anyway
+    held = [HOLD_INTERRUPTS, *preload, RELEASE_INTERRUPTS]
+    multiprocessing.forkserver.set_forkserver_preload(held)
     multiprocessing.forkserver.ensure_running()
 
 

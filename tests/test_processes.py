@@ -227,3 +227,42 @@ def test_share_range_preloads_only_the_tasks_module(tmp_path):
     assert done.stdout.strip().splitlines()[-1] == str(
         [(False, (False, False, False)), (True, (False, False, True))]
     )
+
+
+#: A forkserver whose preload takes a while (``slow_preload`` sleeps in its import) gets a
+#: SIGINT in the middle of it, as a terminal's Ctrl-C reaches the whole process group.
+INTERRUPTED_PRELOAD = """
+import os, signal, sys, time
+from swarmsim.processes import _forkserver_pid, process_pool, start_forkserver
+start_forkserver(["slow_preload"])
+time.sleep(0.2)
+pid = _forkserver_pid()
+deadline = time.monotonic() + 60
+while not os.path.exists(os.path.join(sys.argv[1], "importing")):  # inside the import now
+    assert time.monotonic() < deadline
+    time.sleep(0.01)
+os.kill(pid, signal.SIGINT)
+with process_pool(1, preload=["slow_preload"]) as pool:  # the same forkserver, still alive
+    handler = pool.submit(signal.getsignal, signal.SIGINT).result(timeout=60)
+print("worker handler:", getattr(handler, "__name__", handler))
+"""
+
+
+@pytest.mark.skipif(start_method() != "forkserver", reason="no forkserver here")
+def test_a_ctrl_c_during_the_forkservers_preload_is_left_to_the_command(tmp_path):
+    (tmp_path / "slow_preload.py").write_text(
+        "import os, sys, time\n"
+        "open(os.path.join(os.path.dirname(__file__), 'importing'), 'w').close()\n"
+        "time.sleep(1.5)\n"
+    )
+    # on PYTHONPATH: a forkserver of Python 3.11 does not take this process's sys.path
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    done = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_PRELOAD, str(tmp_path)],
+        capture_output=True, text=True, timeout=180, env=env,
+    )  # fmt: skip
+    # the forkserver went on with its imports (no traceback of them) and served the pool,
+    # whose worker has Python's default handler, as without the hold
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr
+    assert "worker handler: default_int_handler" in done.stdout
