@@ -177,7 +177,7 @@ def test_compiled_kernel_equals_numpy_reference(name):
     a = simulate_aggregate(sc, replicates=24, seed=11, backend="compiled", detail=(0, 5))
     b = simulate_aggregate(sc, replicates=24, seed=11, backend="numpy", detail=(0, 5))
     np.testing.assert_array_equal(a.u_a, b.u_a)
-    np.testing.assert_allclose(a.levels, b.levels, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(a.levels, b.levels)  # the same bits
     np.testing.assert_array_equal(a.in_transit, b.in_transit)
 
 
@@ -185,7 +185,7 @@ def test_trip_delays_match_between_backends():
     sc = scenario("procedure1", {"min": 0, "max": 6, "per": "trip"})
     a = simulate_aggregate(sc, replicates=10, backend="compiled")
     b = simulate_aggregate(sc, replicates=10, backend="numpy")
-    np.testing.assert_allclose(a.levels, b.levels, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(a.levels, b.levels)  # the same bits
 
 
 @pytest.mark.parametrize("delay", [3, {"min": 0, "max": 4, "per": "trip"}], ids=["d3", "trip"])
