@@ -706,7 +706,9 @@ class BlockReducer:
         total = sketches[0]
         for sk in sketches[1:]:
             total.merge(sk)
-        return ChunkStats(self.shape, self.counts, self.means, self.m2s, total.compact())
+        # not compacted: what receives it copies it (StatsAccumulator) or pickles it (without
+        # its zeros and windows, QuantileSketch.__getstate__)
+        return ChunkStats(self.shape, self.counts, self.means, self.m2s, total)
 
 
 #: Replicates per call when a chunk already in memory is reduced (several blocks at once).
@@ -834,8 +836,8 @@ class StatsAccumulator:
             self._shape = stats.shape
         elif stats.shape != self._shape:
             raise ValueError(f"chunk {index} has cells {stats.shape}, others {self._shape}")
-        if self._sketch is None:
-            self._sketch = QuantileSketch(stats.sketch.cells).merge(stats.sketch)
+        if self._sketch is None:  # a copy (the chunk's own stays as it is): its counts
+            self._sketch = stats.sketch.compact()
         else:
             self._sketch.merge(stats.sketch)
         self._ahead[index] = stats
