@@ -290,6 +290,22 @@ chunk = 50
 """
 
 
+#: The sweep command, paced: a pause after each point is in place, so that the sweep lasts
+#: seconds after its first point (without it, about 1.1 s: a test process descheduled that
+#: long on a loaded CI machine saw every point finish before its SIGKILL).
+PACED = """
+import sys, time
+import swarmsim.sweep.store as store
+write_point = store.SweepStore.write_point
+def paced(self, *args, **kwargs):
+    write_point(self, *args, **kwargs)
+    time.sleep(0.3)
+store.SweepStore.write_point = paced
+from swarmsim.cli.main import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 @pytest.mark.slow  # three sweeps, one of them killed: about a minute on a loaded machine
 def test_a_sweep_killed_with_sigkill_resumes_to_the_same_dataset(tmp_path):
     import signal
@@ -300,9 +316,9 @@ def test_a_sweep_killed_with_sigkill_resumes_to_the_same_dataset(tmp_path):
     f = tmp_path / "resume.toml"
     f.write_text(RESUME)
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "swarmsim.cli.main", "sweep", str(f), "--out", str(out),
-           "--workers", "1", "--quiet"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE)
+    args = ["sweep", str(f), "--out", str(out), "--workers", "1", "--quiet"]
+    cmd = [sys.executable, "-m", "swarmsim.cli.main", *args]
+    proc = subprocess.Popen([sys.executable, "-c", PACED, *args], stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     while not (out / "points" / "0" / "point.json").exists():
         assert proc.poll() is None, proc.stderr.read().decode()
@@ -313,8 +329,8 @@ def test_a_sweep_killed_with_sigkill_resumes_to_the_same_dataset(tmp_path):
     proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     finished = sorted(p.name for p in (out / "points").iterdir() if (p / "point.json").exists())
-    # killed part way (16 points: even a test process descheduled for a few seconds on a
-    # loaded machine kills the sweep before its end)
+    # killed part way (16 points, 0.3 s apart: even a test process descheduled for a few
+    # seconds on a loaded machine kills the sweep before its end)
     assert "0" in finished and len(finished) < 16, finished
     assert not (out / "points.csv").exists()
     manifest = json.loads((out / "manifest.json").read_text())  # whole, though killed
