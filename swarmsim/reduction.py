@@ -637,18 +637,14 @@ class ChunkStats:
                 size *= 2
             stack: list[tuple[int, tuple]] = []
             for j in range(at - offset, at - offset + size):
-                item = (1, (int(self.counts[j]), self.means[j], self.m2s[j]))
-                while stack and stack[-1][0] == item[0]:
-                    width, left = stack.pop()
-                    item = (width + item[0], _chan(left, item[1]))
-                stack.append(item)
+                _push(stack, (1, (int(self.counts[j]), self.means[j], self.m2s[j])))
             ((_, (n, mean, m2)),) = stack  # 2^k blocks: one complete subtree
             sizes.append(size)
             counts.append(n)
             means.append(mean)
             m2s.append(m2)
             at += size
-        cells = self.means.shape[1] if self.means.ndim == 2 else 0
+        cells = self.means.shape[1]
         return ChunkStats(
             self.shape,
             np.asarray(counts, np.int64),
@@ -814,6 +810,16 @@ def _chan(a: tuple, b: tuple) -> tuple:
     return n, ma + d * (nb / n), sa + sb + d * d * (na * nb / n)
 
 
+def _push(stack: list[tuple[int, tuple]], item: tuple[int, tuple]) -> None:
+    """Push ``item`` ``(blocks, (n, mean, M2))`` onto the binary counter ``stack``: merged
+    (:func:`_chan`, the one below first) with the item on top while that one has as many
+    blocks, as a carry ripples through a binary number."""
+    while stack and stack[-1][0] == item[0]:
+        width, left = stack.pop()
+        item = (width + item[0], _chan(left, item[1]))
+    stack.append(item)
+
+
 class StatsAccumulator:
     """Merges the :class:`ChunkStats` of chunks ``0, 1, 2, ...`` as they arrive, in any order.
 
@@ -856,10 +862,7 @@ class StatsAccumulator:
                     raise ValueError(
                         f"chunk {self._next - 1}: item of {item[0]} blocks out of place"
                     )
-                while self._stack and self._stack[-1][0] == item[0]:
-                    size, left = self._stack.pop()
-                    item = (size + item[0], _chan(left, item[1]))
-                self._stack.append(item)
+                _push(self._stack, item)
                 self._blocks += int(sizes[i])
 
     def result(self) -> LevelStats:
