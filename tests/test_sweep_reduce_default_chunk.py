@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+import swarmsim.sweep.spec as spec_module
 from swarmsim.cli.run_reduce import reduce_replicates
-from swarmsim.reduction import stats_frame
+from swarmsim.reduction import BLOCK, stats_frame
 from swarmsim.scenario import load_scenario
 from swarmsim.sweep import sweep_scenario
 from swarmsim.sweep.spec import (
@@ -32,6 +33,7 @@ SIZES = [
 
 
 def test_a_reduced_default_chunk_cuts_whole_blocks_at_every_size():
+    assert spec_module._BLOCK == BLOCK  # the spec's own copy of the reductions' block
     for r, p, c in SIZES:
         chunk = default_chunk("aggregate", True, r, p, c)
         assert chunk % 64 == 0 and chunk >= 64, (r, p, c, chunk)
