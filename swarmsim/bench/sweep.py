@@ -12,8 +12,9 @@ beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end 
   statistics and per-replicate metrics, dropped), beside the same replicates only streamed;
 * a sweep's throughput against one run of the same total replicates (both reduced, both
   whole commands, each timed from before its import, :func:`_command`: ``swarmsim sweep`` of
-  4 points x R/4 on the default pool, ``swarmsim run --reduce``), R = 10^5: at R = 10^4 the reduced run takes well under two seconds and the
-  start of the pool's worker processes, not the sweep's throughput, made the figure. Since
+  4 points x R/4 on the default pool, ``swarmsim run --reduce``), R = 10^5: at R = 10^4 the
+  reduced run takes well under two seconds and the start of the pool's worker processes,
+  not the sweep's throughput, made the figure. Since
   the run became faster (2.7-4.9 s at R = 10^5), the start weighs on that size too, so the
   same comparison at R = 10^6 is shown beside it, not judged;
 * the vehicle level with ``workers = 2`` (this process and one pool worker) against 1,
@@ -66,7 +67,7 @@ def _command(args: list[str]) -> dict:
     and kernels, the sweep for its pool's start (whose forkserver loads the same), which is
     what a user waits for; only the interpreter's own start, the same for every command, is
     left out. (Until session 7 the clock started after an import of :mod:`swarmsim.memory`,
-    which loads the aggregate model: 0.8-0.9 s of a run's imports were off its clock while
+    which loads the aggregate model: 0.8-1.6 s of a run's imports were off its clock while
     the sweep's pool paid them on its.) The memory is the larger of the process's own
     high-water mark (``VmHWM``) and its children's ``ru_maxrss`` (worker processes forked by
     the forkserver, which starts small, so theirs is their own)."""
