@@ -62,44 +62,38 @@ def test_a_reduced_task_imports_no_scipy_stats():
     assert done.stdout.split() == ["3", "False"]
 
 
-#: A sweep on an executor whose tasks finish only once the sweep's process has imported
-#: what the points' rows need (or after 120 s): it prints whether that import came first.
-IMPORT_BEFORE_RESULTS = """
-import sys, threading, time
+#: A sweep on an executor that notes, at each submit, whether the sweep's process has
+#: imported what the points' rows need, and runs the task at once: it prints whether every
+#: submit came after that import, and how many points were done.
+IMPORT_BEFORE_SUBMIT = """
+import sys
 from concurrent.futures import Executor, Future
 from swarmsim.sweep import make_sweep, run_sweep
 
-class Late(Executor):
+class Noting(Executor):
     def __init__(self):
-        self.calls, self.seen = [], None
-        threading.Thread(target=self.later, daemon=True).start()
+        self.seen = []
     def submit(self, fn, /, *args):
+        self.seen.append("swarmsim.sweep.metrics" in sys.modules)
         fut = Future()
-        self.calls.append((fut, fn, args))
+        fut.set_result(fn(*args))
         return fut
-    def later(self):
-        deadline = time.monotonic() + 120
-        while "swarmsim.sweep.metrics" not in sys.modules and time.monotonic() < deadline:
-            time.sleep(0.01)
-        time.sleep(0.5)  # every task submitted by now
-        self.seen = "swarmsim.sweep.metrics" in sys.modules
-        for fut, fn, args in list(self.calls):
-            fut.set_result(fn(*args))
 
 spec = make_sweep({"scenario": "paper/case-2-2", "replicates": 4, "steps": 5, "reduce": True},
                   "<test>")
-ex = Late()
+ex = Noting()
 res = run_sweep(spec, sys.argv[1], executor=ex)
-print(ex.seen, int((res.points["state"] == "done").sum()))
+print(len(ex.seen) > 0 and all(ex.seen), int((res.points["state"] == "done").sum()))
 """
 
 
-def test_the_points_rows_imports_come_before_the_first_result(tmp_path):
-    """The sweep's process imports scipy.stats (for the points' intervals, a second of CPU)
-    while its tasks run, not at the first point's end, when it takes a core from the pool's
-    workers; the executor here ends no task before that import (at most 120 s)."""
+def test_the_points_rows_imports_come_before_the_first_submit(tmp_path):
+    """The sweep's process imports scipy.stats (for the points' intervals, 0.9 s of CPU)
+    before it submits its first task: a process pool's first submit waits for the pool's
+    workers to start, so the import runs beside the forkserver's, not beside the first
+    tasks, where it would take a core from the workers."""
     done = subprocess.run(
-        [sys.executable, "-c", IMPORT_BEFORE_RESULTS, str(tmp_path / "out")],
+        [sys.executable, "-c", IMPORT_BEFORE_SUBMIT, str(tmp_path / "out")],
         capture_output=True,
         text=True,
         timeout=300,

@@ -173,16 +173,19 @@ def _run(
     bar.set_postfix_str(f"points {len(spec.points) - len(todo)}/{len(spec.points)}")
     futures: dict[Future, tuple[int, int]] = {}
     by_point: dict[int, list[Future]] = {}
+    # what the points' rows need (scipy.stats, 0.9 s of CPU), imported before the first
+    # submit: a process pool's first submit returns only once its workers have started (the
+    # forkserver's imports and kernels, a second or two), so this import runs beside those
+    # on the other core. Placed after the submits (until session 8), it ran beside the
+    # pool's first tasks and took a core from them: their tasks took 0.30-0.39 s, not 0.22.
+    import swarmsim.sweep.metrics  # noqa: F401
+
     try:
         for p in todo:  # submitted in point order: points end (and free memory) in order
             for task in _tasks(spec, p, threads):
                 fut = executor.submit(run_task, task)
                 futures[fut] = (p.index, task.chunk)
                 by_point.setdefault(p.index, []).append(fut)
-        # what the points' rows need (scipy.stats, a second of CPU), imported now, while a
-        # pool's workers are still starting, rather than at the first point's end, when it
-        # would take a core from them
-        import swarmsim.sweep.metrics  # noqa: F401
         arrived: dict[int, dict[int, ChunkOutput]] = {}
         accs: dict[int, StatsAccumulator] = {}
         for fut in as_completed(futures):
