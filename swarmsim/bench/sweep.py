@@ -46,10 +46,14 @@ TARGETS = {
     "vehicle_ratio": 1.7,  # 2 workers / 1 worker
     "reduce_memory_mib": 1024.0,  # 100,000 replicates of case 2-3, reduced
 }
-#: Alternating rounds of the compared commands (medians); 1 for --quick.
-ROUNDS = 2
+#: Alternating rounds of the compared commands (medians); 1 for --quick. Five, not two
+#: (until session 8): this 2-core machine's speed moves 30-40% over minutes, and in four
+#: bench runs of the same code the two-round figures spread over 0.79-0.89 (sweep) and
+#: 1.44-1.85 (vehicles), wider than the targets' margins; a median of five rounds is
+#: moved by no two slow ones. Every round's ratio is shown beside the median.
+ROUNDS = 5
 #: Timed calls of the reduced pipeline in one process (median), after one call of the size.
-REPEATS = 3
+REPEATS = 7
 
 
 def _python(code: str) -> dict:
@@ -126,10 +130,15 @@ print(json.dumps({{"wall_s": time.perf_counter() - t}}))
     return _python(code)
 
 
-def _sweep_against_run(total: int, rounds: int) -> tuple[float, float]:
-    """Median wall times (s) of ``swarmsim run paper/case-2-2 -R total --reduce`` and of
+def _rounds(ones: list[float], manys: list[float]) -> str:
+    """Each round's ratio ``one / many``, for the note."""
+    return ", ".join(f"{a / b:.2f}" for a, b in zip(ones, manys, strict=True))
+
+
+def _sweep_against_run(total: int, rounds: int) -> tuple[list[float], list[float]]:
+    """Wall times (s) of ``swarmsim run paper/case-2-2 -R total --reduce`` and of
     ``swarmsim sweep`` of 4 points x total/4 replicates (reduced, the default chunk),
-    in ``rounds`` alternating rounds."""
+    one of each per round, in ``rounds`` alternating rounds."""
     with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
         sweep_file = Path(tmp) / "bench-sweep.toml"
         per = total // 4
@@ -149,7 +158,7 @@ def _sweep_against_run(total: int, rounds: int) -> tuple[float, float]:
             manys.append(
                 _command(["sweep", str(sweep_file), "-q", "--out", f"{tmp}/sweep-{k}"])["wall_s"]
             )
-    return statistics.median(ones), statistics.median(manys)
+    return ones, manys
 
 
 def run_benchmarks(quick: bool = False) -> list[dict]:
@@ -177,7 +186,8 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         f"alone {red['sim_s']:.2f} s",
     )
     sweep_reps = 4_000 if quick else 100_000
-    one, many = _sweep_against_run(sweep_reps, rounds)
+    ones, manys = _sweep_against_run(sweep_reps, rounds)
+    one, many = statistics.median(ones), statistics.median(manys)
     ratio = one / many
     row(
         f"sweep 4 points x {sweep_reps // 4} vs one run of {sweep_reps} (reduced)",
@@ -186,13 +196,13 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         "sweep_ratio",
         ratio >= TARGETS["sweep_ratio"],
         f"run --reduce {one:.2f} s, sweep on {os.cpu_count()} workers {many:.2f} s (whole "
-        f"commands, medians of {rounds} alternating rounds)",
+        f"commands, medians of {rounds} alternating rounds; each round {_rounds(ones, manys)})",
     )
     if not quick:
         # Not judged: the same comparison ten times larger, where the pool's start (a second
         # or two of imports and forking, which one run does not pay) weighs a tenth as much,
         # so that the figure shows the sweep's throughput once running.
-        one, many = _sweep_against_run(10 * sweep_reps, 1)
+        (one,), (many,) = _sweep_against_run(10 * sweep_reps, 1)
         rows.append(
             bench_row(
                 f"sweep 4 points x {10 * sweep_reps // 4} vs one run of {10 * sweep_reps} "
@@ -217,7 +227,7 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         "vehicle_ratio",
         vratio >= TARGETS["vehicle_ratio"],
         f"1 worker {v1:.2f} s, 2 workers {v2:.2f} s (vehicles/case-2-3-floor, medians of "
-        f"{rounds} alternating rounds)",
+        f"{rounds} alternating rounds; each round {_rounds(v1s, v2s)})",
     )
     big = 5_000 if quick else 100_000
     with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
