@@ -9,6 +9,12 @@ steadier than the mean and, unlike the minimum, honest about a typical start). T
 issue 11's: both commands answer in under :data:`TARGET_S` seconds. The rows also name the
 heavy libraries each command imported, which should be none (tests/test_cli_startup.py
 holds it).
+
+The command's exit is timed too: from the moment a small run (case 2-2, 100 replicates,
+the compiled kernels loaded) returns to the end of its process, through ``console()`` as
+the executable runs it, and, taking turns with it, through ``main()`` alone, whose exit
+lets the interpreter's last collections walk every object left (what every command paid
+until session 8; ``console()`` now freezes them first).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Any
 
@@ -52,6 +59,29 @@ _ALL_COMMANDS = (
 )
 
 
+# Runs a command through console() (the executable) or main() alone, and prints on stderr
+# the time at which it returned; the process's end is timed by the caller.
+_EXIT_PROBE = """
+import sys, time
+from swarmsim.cli.main import {entry}
+sys.argv = ["swarmsim", *{argv!r}]
+code = {entry}({args})
+print(repr(time.time()), file=sys.stderr)
+sys.exit(code or 0)
+"""
+
+
+def _exit_time(entry: str, argv: list[str]) -> float:
+    """Seconds from the command's return to the end of its process."""
+    args = "" if entry == "console" else repr(argv)
+    code = _EXIT_PROBE.format(entry=entry, argv=argv, args=args)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    ended = time.time()
+    if done.returncode != 0:
+        raise RuntimeError(f"swarmsim {' '.join(argv)} failed: {done.stderr.strip()[-500:]}")
+    return ended - float(done.stderr.strip().splitlines()[-1])
+
+
 def _wall(cmd: list[str]) -> tuple[float, subprocess.CompletedProcess]:
     t0 = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
@@ -79,6 +109,12 @@ def run_benchmarks(quick: bool = False) -> list[dict[str, Any]]:
                 raise RuntimeError(f"swarmsim {name} failed: {done.stderr.strip()[-500:]}")
             walls[name].append(wall)
             imported[name] = done.stderr.strip().splitlines()[-1] if done.stderr.strip() else ""
+    exits: dict[str, list[float]] = {"console": [], "main": []}
+    with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
+        run = ["run", "paper/case-2-2", "-R", "100", "-q", "--out", f"{tmp}/run"]
+        for _ in range(repeats):
+            for entry, times in exits.items():
+                times.append(_exit_time(entry, run))
     base = statistics.median(bare)
     rows = [
         bench_row(
@@ -110,4 +146,14 @@ def run_benchmarks(quick: bool = False) -> list[dict[str, Any]]:
                 f"heavy imports: {heavy}",
             )
         )
+    on_exit, bare_exit = statistics.median(exits["console"]), statistics.median(exits["main"])
+    rows.append(
+        bench_row(
+            "swarmsim run (case 2-2, R=100) exit",
+            on_exit,
+            "s",
+            note=f"median of {repeats}: from the command's return to its process's end; "
+            f"without the freeze (main() alone, taking turns) {bare_exit:.2f} s",
+        )
+    )
     return rows

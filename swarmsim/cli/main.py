@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import importlib
 import os
 import re
@@ -195,12 +196,19 @@ def console() -> int:
     up, and under ``python -m`` it then raises SIGINT against itself at exit. The record is
     cleared when the next ``exec`` of a string begins: an empty one, once the command is
     over, clears it.
+
+    The objects left are then frozen (:func:`gc.freeze`), so that the interpreter's last
+    garbage collections pass them over: with the compiled kernels loaded, those collections
+    walked numba's object graphs for 0.6-0.8 s after every command (measured here, case 2-2),
+    a third of a small run's wall time. Nothing is lost by it: every file a command writes
+    is closed before :func:`main` returns, and Python flushes stdout and stderr itself.
     """
     try:
         return main()
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         exec("pass")  # resets the interpreter's note of an interrupt (see above)
+        gc.freeze()  # the teardown's collections skip what is left (see above)
 
 
 if __name__ == "__main__":
