@@ -63,11 +63,16 @@ def test_startup_bench_reports_both_commands_against_the_interpreter():
         "every command module imported (reference)",
         "swarmsim --help start",
         "swarmsim list start",
+        "swarmsim run (case 2-2, R=100) exit",
     ]
-    for row in rows[2:]:
+    for row in rows[2:4]:
         assert row["target"] == "< 0.5 s" and row["ok"] is None  # quick: not judged
         assert row["value"] > rows[0]["value"] * 0.5  # it starts the interpreter too
         assert "heavy imports: none" in row["note"]
+    exit_row = rows[4]
+    assert exit_row["target"] is None and exit_row["ok"] is None
+    assert 0 < exit_row["value"] < 60
+    assert "without the freeze" in exit_row["note"]
 
 
 @pytest.mark.bench
