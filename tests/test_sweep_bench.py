@@ -15,16 +15,20 @@ KEYS = {"name", "value", "unit", "target", "ok", "note"}
 @pytest.mark.slow
 def test_quick_rows_are_well_formed():
     rows = run_benchmarks(quick=True)
-    assert len(rows) == len(TARGETS)
+    judged = [r for r in rows if r["target"]]
+    assert len(judged) == len(TARGETS)
     assert all(set(r) == KEYS for r in rows)
     assert all(math.isfinite(r["value"]) and r["value"] > 0 for r in rows)
-    assert all(r["ok"] is None and r["target"] for r in rows)  # quick: shown, not judged
+    assert all(r["ok"] is None for r in rows)  # quick: shown, not judged
+    # the reference row beside the vehicle level's ratio
+    assert any("two independent halves" in r["name"] and r["target"] is None for r in rows)
 
 
 @pytest.mark.bench
 def test_sweep_targets():
     """End to end >= 1e8 (full) and 2e8 (reduced) buffer-steps/s, case 2-2, R = 10^4; a
     sweep >= 0.8x one run; vehicle level 2 workers >= 1.7x one; 10^5 reduced < 1 GiB."""
-    rows = run_benchmarks()
+    rows = [r for r in run_benchmarks() if r["target"]]  # not the reference rows
+    assert len(rows) == len(TARGETS)
     assert all(r["ok"] is not None for r in rows)
     assert all(r["ok"] for r in rows), [r for r in rows if not r["ok"]]

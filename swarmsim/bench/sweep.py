@@ -20,7 +20,10 @@ beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end 
 * the vehicle level with ``workers = 2`` (this process and one pool worker) against 1,
   R = 800 replicates of 300 steps (about ten seconds on one worker; with R = 8, a fraction
   of a second of work, the pool's start was most of the 2-worker run and the figure
-  measured that instead of the parallel run);
+  measured that instead of the parallel run); beside it, not judged, two independent
+  one-worker processes of R/2 each at the same time against 1: what this machine gives two
+  processes at all (on these shared 2-core machines each of two runs 5-50% slower than one
+  alone), so that the distance between the two rows is what the pool itself costs;
 * peak memory of 100,000 reduced replicates of case 2-3.
 
 Throughput is in buffer-steps per second, ``R x T x 2N / wall``.
@@ -117,17 +120,44 @@ print(json.dumps({{"wall_s": statistics.median(walls), "sim_s": statistics.media
     return _python(code)
 
 
-def _vehicles(workers: int, reps: int, steps: int) -> dict:
-    code = f"""
+def _vehicle_code(workers: int, reps: int, steps: int, first: int = 0) -> str:
+    return f"""
 import json, time
 from swarmsim.scenario import load_scenario
 from swarmsim.vehicles import simulate_vehicles
 sc = load_scenario("vehicles/case-2-3-floor")
 t = time.perf_counter()
-simulate_vehicles(sc, replicates={reps}, seed=1, steps={steps}, workers={workers})
+simulate_vehicles(sc, replicates={reps}, seed=1, steps={steps}, workers={workers},
+                  first_replicate={first})
 print(json.dumps({{"wall_s": time.perf_counter() - t}}))
 """
-    return _python(code)
+
+
+def _vehicles(workers: int, reps: int, steps: int) -> dict:
+    return _python(_vehicle_code(workers, reps, steps))
+
+
+def _vehicle_halves(reps: int, steps: int) -> float:
+    """Wall time (s) of two independent one-worker processes, each of half the replicates,
+    run at the same time (the slower one's): the most two processes get from this
+    machine's two cores, with no pool to start and nothing to hand over."""
+    half = reps // 2
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _vehicle_code(1, n, steps, first)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for first, n in ((0, half), (half, reps - half))
+    ]
+    walls = []
+    for proc in procs:
+        out, err = proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(f"benchmark failed:\n{err[-2000:]}")
+        walls.append(json.loads(out.strip().splitlines()[-1])["wall_s"])
+    return max(walls)
 
 
 def _rounds(ones: list[float], manys: list[float]) -> str:
@@ -214,11 +244,12 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
             )
         )
     vr, vs = (4, 30) if quick else (800, 300)
-    v1s, v2s = [], []
+    v1s, v2s, halves = [], [], []
     for _ in range(rounds):
         v1s.append(_vehicles(1, vr, vs)["wall_s"])
         v2s.append(_vehicles(2, vr, vs)["wall_s"])
-    v1, v2 = statistics.median(v1s), statistics.median(v2s)
+        halves.append(_vehicle_halves(vr, vs))
+    v1, v2, vh = statistics.median(v1s), statistics.median(v2s), statistics.median(halves)
     vratio = v1 / v2
     row(
         f"vehicle level R={vr}: 2 workers vs 1",
@@ -228,6 +259,20 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         vratio >= TARGETS["vehicle_ratio"],
         f"1 worker {v1:.2f} s, 2 workers {v2:.2f} s (vehicles/case-2-3-floor, medians of "
         f"{rounds} alternating rounds; each round {_rounds(v1s, v2s)})",
+    )
+    # Not judged: what this machine gives two processes at once. On these shared 2-core
+    # machines two independent processes each run 5-50% slower than one alone, so the
+    # judged ratio stays below 2 by that much whatever the pool does; the distance between
+    # the two rows is what the pool costs (its start, the hand-over of results).
+    rows.append(
+        bench_row(
+            f"vehicle level R={vr}: two independent halves at once vs 1 (reference)",
+            v1 / vh,
+            "x",
+            note=f"two one-worker processes of {vr // 2} replicates at the same time "
+            f"{vh:.2f} s (the slower one; medians of {rounds}, in the same rounds); each "
+            f"round {_rounds(v1s, halves)}",
+        )
     )
     big = 5_000 if quick else 100_000
     with tempfile.TemporaryDirectory(prefix="swarmsim-bench-") as tmp:
