@@ -22,12 +22,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import networkx as nx
 import numpy as np
-import scipy.sparse as sp
 
 from swarmsim.errors import FactoryError
+
+if TYPE_CHECKING:  # scipy is imported where a matrix is built
+    import scipy.sparse as sp
 
 __all__ = ["SPACING_M", "Factory", "input_row", "output_row"]
 
@@ -307,6 +310,8 @@ class Factory:
     @cached_property
     def A(self) -> sp.csr_matrix:
         """``(2N, 2N)`` block-diagonal ``A = diag(A^i)`` (sparse)."""
+        import scipy.sparse as sp
+
         # Assembled from COO triplets: sp.block_diag over N dense 2 x 2 blocks costs about
         # 1 s per 100,000 PPs in Python overhead; this is O(N) in numpy.
         base = 2 * np.arange(self.n_pp)
@@ -318,6 +323,8 @@ class Factory:
     @cached_property
     def B(self) -> sp.csr_matrix:
         """``(2N, M)`` incidence matrix of the docs/theory.md convention (sparse)."""
+        import scipy.sparse as sp
+
         m = self.n_routes
         rows = np.concatenate([input_row(self.route_dest), output_row(self.route_source)])
         cols = np.concatenate([np.arange(m), np.arange(m)])
@@ -331,8 +338,21 @@ class Factory:
 
     def shares_buffers(self) -> bool:
         """True when two routes share a buffer (``Delta != 0``), i.e. the factory is not a plain cycle-like graph."""
+        import scipy.sparse as sp
+
         off = self.BtB - sp.diags(self.BtB.diagonal())
         return off.count_nonzero() > 0
 
+    def __getstate__(self) -> dict:
+        """The fields, without the matrices cached from them (:data:`_DERIVED`), which an
+        unpickled factory builds again when it needs them: a pool worker handed a scenario
+        would otherwise load scipy.sparse to unpickle them (0.2 s of its start) and receive
+        ``O(N + M)`` arrays more per task."""
+        return {k: v for k, v in self.__dict__.items() if k not in _DERIVED}
+
     def __repr__(self) -> str:
         return f"Factory(name={self.name!r}, N={self.n_pp}, M={self.n_routes})"
+
+
+#: Factory's cached properties (matrices derived from its fields), left out of its pickle.
+_DERIVED = frozenset(k for k, v in vars(Factory).items() if isinstance(v, cached_property))

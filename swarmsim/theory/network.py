@@ -10,10 +10,12 @@ whose routes share buffers it does not, and must be solved as a matrix inequalit
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+if TYPE_CHECKING:  # scipy is imported where the condition is evaluated
+    import scipy.sparse as sp
 
 __all__ = ["NetworkCondition", "network_condition", "network_matrix"]
 
@@ -27,11 +29,16 @@ MARGIN_TOL = 1e-9
 
 def network_matrix(B: sp.spmatrix, gamma: np.ndarray) -> sp.csr_matrix:
     """``B^T diag(gamma^i I_2) B`` (``M x M``, sparse) for per-PP ``gamma`` (length N)."""
+    import scipy.sparse as sp
+
     g2 = np.repeat(np.asarray(gamma, dtype=float), 2)
     return (B.T @ sp.diags(g2) @ B).tocsr()
 
 
 def _extreme_eig(mat: sp.spmatrix, which: str) -> float:
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
     m = mat.shape[0]
     if m <= DENSE_LIMIT:
         ev = np.linalg.eigvalsh(mat.toarray())
@@ -102,6 +109,8 @@ def network_condition(
 
     With ``delta=None`` the margin is evaluated at ``delta_min`` (and is 0 to rounding).
     """
+    import scipy.sparse as sp
+
     mat = network_matrix(B, gamma)
     m = mat.shape[0]
     dmin = _extreme_eig(mat, "LA")

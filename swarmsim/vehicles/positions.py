@@ -10,11 +10,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from swarmsim.vehicles.floor import BLOCKED, S_LOADED
+
+if TYPE_CHECKING:  # pandas is imported where a frame is built
+    import pandas as pd
 
 __all__ = [
     "POSITION_STATES",
@@ -117,6 +120,8 @@ def sample_positions(segments: Sequence[np.ndarray], times: np.ndarray) -> pd.Da
 
 
 def _frame(time, vehicle, x, y, state, route) -> pd.DataFrame:
+    import pandas as pd
+
     return pd.DataFrame(
         {
             "time": time,
@@ -134,6 +139,8 @@ def segments_frame(segments: Sequence[np.ndarray]) -> pd.DataFrame:
     ``t0``: ``t0``, ``t1`` control steps, ``state`` as in ``positions.parquet`` (waiting at
     a full buffer is ``loaded``), ``route`` 1-based (0 off the routes), ``a``, ``b`` metres.
     """
+    import pandas as pd
+
     rows = [np.asarray(seg, dtype=float).reshape(-1, 8) for seg in segments]
     vehicle = np.repeat(np.arange(len(rows), dtype=np.int32), [len(r) for r in rows])
     cols = np.concatenate(rows).T if rows else np.empty((8, 0))
@@ -156,6 +163,8 @@ def segments_from_frame(frame: pd.DataFrame) -> list[np.ndarray]:
     :func:`segments_frame` rows of one replicate (the list is indexed by vehicle id; a
     vehicle without rows gets an empty array). State codes follow :data:`POSITION_STATES`,
     which agree with the simulator's own codes for those states."""
+    import pandas as pd
+
     # a zero-length segment comes before the one starting with it (as the simulator wrote them)
     f = frame.sort_values(["vehicle", "t0", "t1"], kind="stable")
     vehicle = f["vehicle"].to_numpy(dtype=np.int64)

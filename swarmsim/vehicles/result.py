@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from swarmsim.errors import SwarmsimError
 from swarmsim.scenario.model import Scenario
@@ -23,6 +22,9 @@ from swarmsim.vehicles.replicate import REASONS, ReplicateRun
 from swarmsim.views import levels_dataarray, levels_figure, summary_header
 
 if TYPE_CHECKING:
+    # pandas is imported where a frame is built: the vehicle level's pool workers load this
+    # module and build none (pandas is 0.2-0.3 s of a worker's start, swarmsim.processes)
+    import pandas as pd
     import xarray
     from matplotlib.figure import Figure
 
@@ -82,6 +84,8 @@ class VehicleResult:
     # ------------------------------------------------------------------ tables
     def trajectories(self) -> pd.DataFrame:
         """``replicate, step, pp, buffer, level`` (as the aggregate model writes it)."""
+        import pandas as pd
+
         r, t1, nb = self.levels.shape
         return pd.DataFrame(
             {
@@ -100,6 +104,8 @@ class VehicleResult:
 
     def trips(self) -> pd.DataFrame:
         """One row per trip and per lost dispatch (see docs/architecture.md)."""
+        import pandas as pd
+
         parts = []
         for run in self.runs:
             tr = run.trips
@@ -128,6 +134,8 @@ class VehicleResult:
     def routes(self) -> pd.DataFrame:
         """Detailed replicates: ``replicate, step, route, u_c, u_a, draw`` (``u_a``: net units
         dispatched, loaded minus virtual / reverse; ``draw``: the actuator's draw)."""
+        import pandas as pd
+
         parts = []
         for run in self._detailed():
             uc = run.detail["u_c"]
@@ -148,6 +156,8 @@ class VehicleResult:
 
     def positions(self) -> pd.DataFrame:
         """Detailed replicates: vehicle positions every ``position_interval`` steps."""
+        import pandas as pd
+
         parts = []
         times = np.arange(0.0, self.steps + 1e-9, self.config.position_interval)
         for run in self._detailed():
@@ -161,6 +171,8 @@ class VehicleResult:
     def segments_table(self) -> pd.DataFrame:
         """Detailed replicates: every vehicle's state segments (``segments.parquet``), from
         which positions can be sampled at any rate afterwards (``swarmsim rerun``)."""
+        import pandas as pd
+
         parts = []
         for run in self._detailed():
             frame = segments_frame(run.detail["segments"])
@@ -191,6 +203,8 @@ class VehicleResult:
 
     def events(self) -> pd.DataFrame:
         """Detailed replicates: disturbances, breakdowns, repairs and lost dispatches."""
+        import pandas as pd
+
         rows = [
             (run.replicate, t, k, txt)
             for run in self._detailed()
@@ -318,6 +332,8 @@ class VehicleResult:
 
 
 def _empty_routes() -> pd.DataFrame:
+    import pandas as pd
+
     return pd.DataFrame(
         {
             "replicate": np.array([], dtype=np.int32),
