@@ -210,6 +210,39 @@ def test_a_failing_point_is_reported_and_the_others_finish(
     assert pd.read_csv(out / "points.csv")["state"].tolist() == ["done"] * 5
 
 
+def test_on_one_worker_each_point_is_written_before_the_next_one_runs(
+    sweep_file, tmp_path, monkeypatch
+):
+    """``--workers 1`` runs each task when it is submitted (InlineExecutor): the tasks are
+    then handed over one at a time, so that a point is written as soon as its chunks are
+    done, in point order, and no more than one point's chunks are ever held (all submitted
+    at once, every point was computed before the first was written, in a set's order)."""
+    from swarmsim.sweep import runner
+    from swarmsim.sweep.store import SweepStore
+
+    log: list[tuple] = []
+    real_task, real_write = runner.run_task, SweepStore.write_point
+
+    def logged_task(task):
+        log.append(("run", task.point, task.chunk))
+        return real_task(task)
+
+    def logged_write(self, point, *args, **kwargs):
+        real_write(self, point, *args, **kwargs)
+        log.append(("write", point.index))
+
+    monkeypatch.setattr(runner, "run_task", logged_task)
+    monkeypatch.setattr(SweepStore, "write_point", logged_write)
+    spec = load_sweep(sweep_file)
+    chunks = len(spec.chunks())
+    assert chunks == 3 and len(spec.points) == 5
+    assert run_sweep(spec, tmp_path / "out", workers=1).ok
+    expected = [
+        step for p in range(5) for step in [*(("run", p, c) for c in range(chunks)), ("write", p)]
+    ]
+    assert log == expected
+
+
 def test_another_sweep_is_not_resumed_into_a_directory(sweep_file, tmp_path):
     out = tmp_path / "out"
     run_sweep(load_sweep(sweep_file), out, workers=1)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Iterator
-from concurrent.futures import Executor, Future, as_completed
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -180,50 +180,70 @@ def _run(
     # pool's first tasks and took a core from them: their tasks took 0.30-0.39 s, not 0.22.
     import swarmsim.sweep.metrics  # noqa: F401
 
-    try:
-        for p in todo:  # submitted in point order: points end (and free memory) in order
-            for task in _tasks(spec, p, threads):
-                fut = executor.submit(run_task, task)
-                futures[fut] = (p.index, task.chunk)
-                by_point.setdefault(p.index, []).append(fut)
-        arrived: dict[int, dict[int, ChunkOutput]] = {}
-        accs: dict[int, StatsAccumulator] = {}
-        for fut in as_completed(futures):
-            index, chunk = futures.pop(fut)
-            if states[index]["state"] == "failed":
+    # the tasks in point order, submitted so that points end (and free memory) in that
+    # order: all at once to a pool or a cluster (which queue them), one at a time to this
+    # process (InlineExecutor runs a task when it is submitted: submitted all at once, every
+    # point would be computed and held before the first was written, then written in the
+    # order of a set of finished futures)
+    queue = iter([(p.index, task) for p in todo for task in _tasks(spec, p, threads)])
+    window = 1 if isinstance(executor, ex.InlineExecutor) else None
+    arrived: dict[int, dict[int, ChunkOutput]] = {}
+    accs: dict[int, StatsAccumulator] = {}
+
+    def submit_more() -> None:
+        for index, task in queue:
+            if states[index]["state"] == "failed":  # a task of this point failed already
                 continue
-            point = spec.points[index]
-            try:
-                got = fut.result()
-                if spec.reduce:  # merged at once (in chunk order): chunks' stats are not kept
-                    accs.setdefault(index, StatsAccumulator()).add(chunk, got.stats)
-                    got.stats = None
-                arrived.setdefault(index, {})[chunk] = got
-                bar.update(got.metrics.shape[0])
-                if len(arrived[index]) < n_chunks:
-                    continue
-                chunks = arrived.pop(index)
-                stats = accs.pop(index).result() if spec.reduce else None
-                _finish_point(spec, store, point, [chunks[c] for c in range(n_chunks)], stats)
-                states[index] = {"state": "done"}
-            except Exception as exc:  # the point fails; the others go on
-                arrived.pop(index, None)
-                accs.pop(index, None)
-                for other in by_point[index]:
-                    other.cancel()
-                states[index] = {
-                    "state": "failed",
-                    "error": f"{type(exc).__name__}: {exc}",
-                }
-                if progress:
-                    bar.write(
-                        f"swarmsim sweep: point {index} ({_describe(point.overrides)}) failed: "
-                        f"{type(exc).__name__}: {exc}",
-                        file=sys.stderr,
-                    )
-            store.write_manifest(states)
-            done = sum(s["state"] == "done" for s in states.values())
-            bar.set_postfix_str(f"points {done}/{len(spec.points)}")
+            fut = executor.submit(run_task, task)
+            futures[fut] = (index, task.chunk)
+            by_point.setdefault(index, []).append(fut)
+            if window is not None and len(futures) >= window:
+                return
+
+    def receive(fut: Future) -> None:
+        index, chunk = futures.pop(fut)
+        if states[index]["state"] == "failed":
+            return
+        point = spec.points[index]
+        try:
+            got = fut.result()
+            if spec.reduce:  # merged at once (in chunk order): chunks' stats are not kept
+                accs.setdefault(index, StatsAccumulator()).add(chunk, got.stats)
+                got.stats = None
+            arrived.setdefault(index, {})[chunk] = got
+            bar.update(got.metrics.shape[0])
+            if len(arrived[index]) < n_chunks:
+                return
+            chunks = arrived.pop(index)
+            stats = accs.pop(index).result() if spec.reduce else None
+            _finish_point(spec, store, point, [chunks[c] for c in range(n_chunks)], stats)
+            states[index] = {"state": "done"}
+        except Exception as exc:  # the point fails; the others go on
+            arrived.pop(index, None)
+            accs.pop(index, None)
+            for other in by_point[index]:
+                other.cancel()
+            states[index] = {
+                "state": "failed",
+                "error": f"{type(exc).__name__}: {exc}",
+            }
+            if progress:
+                bar.write(
+                    f"swarmsim sweep: point {index} ({_describe(point.overrides)}) failed: "
+                    f"{type(exc).__name__}: {exc}",
+                    file=sys.stderr,
+                )
+        store.write_manifest(states)
+        done = sum(s["state"] == "done" for s in states.values())
+        bar.set_postfix_str(f"points {done}/{len(spec.points)}")
+
+    try:
+        submit_more()
+        while futures:
+            finished, _ = wait(futures, return_when=FIRST_COMPLETED)
+            for fut in sorted(finished, key=futures.__getitem__):  # in (point, chunk) order
+                receive(fut)
+            submit_more()
     finally:
         for fut in futures:
             fut.cancel()
