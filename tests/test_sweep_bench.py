@@ -32,3 +32,17 @@ def test_sweep_targets():
     assert len(rows) == len(TARGETS)
     assert all(r["ok"] is not None for r in rows)
     assert all(r["ok"] for r in rows), [r for r in rows if not r["ok"]]
+
+
+def test_a_paired_figure_is_the_median_of_the_rounds_ratios():
+    """Each round's two commands ran side by side: the figure is the median of the rounds'
+    ratios, not the ratio of the two medians (which pairs times from different rounds)."""
+    from swarmsim.bench.sweep import _paired
+
+    ones, manys = [1.0, 3.0, 10.0], [1.25, 4.0, 10.0]  # ratios 0.8, 0.75, 1.0
+    value, each = _paired(ones, manys)
+    assert value == pytest.approx(0.8)
+    assert value != pytest.approx(3.0 / 4.0)  # the ratio of the medians
+    assert each == "0.80, 0.75, 1.00"
+    with pytest.raises(ValueError):
+        _paired([1.0, 2.0], [1.0])

@@ -2,7 +2,8 @@
 
 Every figure is measured in a fresh subprocess (its own peak memory, no warm caches from
 another case), the compared pairs one right after the other on the same machine, in
-:data:`ROUNDS` alternating rounds (medians) where one figure is a ratio of two commands.
+:data:`ROUNDS` alternating rounds where one figure is a ratio of two commands (the median
+of the rounds' ratios).
 End to end with full trajectories (one ``simulate_aggregate`` call, case 2-2, R = 10^4,
 beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end to end``
 (:mod:`swarmsim.bench.aggregate`), which carries item 8's target; it is not measured twice.
@@ -160,9 +161,14 @@ def _vehicle_halves(reps: int, steps: int) -> float:
     return max(walls)
 
 
-def _rounds(ones: list[float], manys: list[float]) -> str:
-    """Each round's ratio ``one / many``, for the note."""
-    return ", ".join(f"{a / b:.2f}" for a, b in zip(ones, manys, strict=True))
+def _paired(ones: list[float], manys: list[float]) -> tuple[float, str]:
+    """The median over rounds of each round's ratio ``one / many``, and every round's ratio
+    for the note. The two commands of a round ran one right after the other, so their ratio
+    compares them at one moment of the machine's speed; a ratio of the two medians would
+    compare the times of different rounds (in one bench run, 0.80 against a median of the
+    rounds' ratios of 0.93 when the machine sped up between rounds)."""
+    ratios = [a / b for a, b in zip(ones, manys, strict=True)]
+    return statistics.median(ratios), ", ".join(f"{r:.2f}" for r in ratios)
 
 
 def _sweep_against_run(total: int, rounds: int) -> tuple[list[float], list[float]]:
@@ -218,15 +224,15 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
     sweep_reps = 4_000 if quick else 100_000
     ones, manys = _sweep_against_run(sweep_reps, rounds)
     one, many = statistics.median(ones), statistics.median(manys)
-    ratio = one / many
+    ratio, each = _paired(ones, manys)
     row(
         f"sweep 4 points x {sweep_reps // 4} vs one run of {sweep_reps} (reduced)",
         ratio,
         "x",
         "sweep_ratio",
         ratio >= TARGETS["sweep_ratio"],
-        f"run --reduce {one:.2f} s, sweep on {os.cpu_count()} workers {many:.2f} s (whole "
-        f"commands, medians of {rounds} alternating rounds; each round {_rounds(ones, manys)})",
+        f"median of {rounds} alternating rounds' ratios (each round {each}); run --reduce "
+        f"{one:.2f} s, sweep on {os.cpu_count()} workers {many:.2f} s (whole commands, medians)",
     )
     if not quick:
         # Not judged: the same comparison ten times larger, where the pool's start (a second
@@ -250,15 +256,16 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
         v2s.append(_vehicles(2, vr, vs)["wall_s"])
         halves.append(_vehicle_halves(vr, vs))
     v1, v2, vh = statistics.median(v1s), statistics.median(v2s), statistics.median(halves)
-    vratio = v1 / v2
+    vratio, each = _paired(v1s, v2s)
+    href, heach = _paired(v1s, halves)
     row(
         f"vehicle level R={vr}: 2 workers vs 1",
         vratio,
         "x",
         "vehicle_ratio",
         vratio >= TARGETS["vehicle_ratio"],
-        f"1 worker {v1:.2f} s, 2 workers {v2:.2f} s (vehicles/case-2-3-floor, medians of "
-        f"{rounds} alternating rounds; each round {_rounds(v1s, v2s)})",
+        f"median of {rounds} alternating rounds' ratios (each round {each}); 1 worker "
+        f"{v1:.2f} s, 2 workers {v2:.2f} s (vehicles/case-2-3-floor, medians)",
     )
     # Not judged: what this machine gives two processes at once. On these shared 2-core
     # machines two independent processes each run 5-50% slower than one alone, so the
@@ -267,11 +274,11 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
     rows.append(
         bench_row(
             f"vehicle level R={vr}: two independent halves at once vs 1 (reference)",
-            v1 / vh,
+            href,
             "x",
-            note=f"two one-worker processes of {vr // 2} replicates at the same time "
-            f"{vh:.2f} s (the slower one; medians of {rounds}, in the same rounds); each "
-            f"round {_rounds(v1s, halves)}",
+            note=f"median of the same rounds' ratios (each round {heach}); two one-worker "
+            f"processes of {vr // 2} replicates at the same time {vh:.2f} s (the slower one; "
+            "median)",
         )
     )
     big = 5_000 if quick else 100_000
