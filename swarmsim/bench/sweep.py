@@ -50,11 +50,12 @@ TARGETS = {
     "vehicle_ratio": 1.7,  # 2 workers / 1 worker
     "reduce_memory_mib": 1024.0,  # 100,000 replicates of case 2-3, reduced
 }
-#: Alternating rounds of the compared commands (medians); 1 for --quick. Five, not two
-#: (until session 8): this 2-core machine's speed moves 30-40% over minutes, and in four
-#: bench runs of the same code the two-round figures spread over 0.79-0.89 (sweep) and
-#: 1.44-1.85 (vehicles), wider than the targets' margins; a median of five rounds is
-#: moved by no two slow ones. Every round's ratio is shown beside the median.
+#: Alternating rounds of the compared commands (the figure: the median of the rounds'
+#: ratios, :func:`_paired`); 1 for --quick. Five, not two (until session 8): this 2-core
+#: machine's speed moves 30-40% over minutes, and in four bench runs of the same code the
+#: two-round figures spread over 0.79-0.89 (sweep) and 1.44-1.85 (vehicles), wider than the
+#: targets' margins; a median of five rounds is moved by no two slow ones. Every round's
+#: ratio is shown beside the median.
 ROUNDS = 5
 #: Timed calls of the reduced pipeline in one process (median), after one call of the size.
 REPEATS = 7
