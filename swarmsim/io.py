@@ -13,9 +13,10 @@ import os
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "atomic_path",
@@ -74,6 +75,8 @@ def write_parquet(frame: pd.DataFrame | Iterable[pd.DataFrame], target: str | os
     ``frame`` may also be an iterable of frames with the same columns and dtypes (e.g. one
     per block of replicates): each becomes a row group, and only one is in memory at a time.
     """
+    import pandas as pd  # here, not at the top: a command imports this module before its work
+
     if isinstance(frame, pd.DataFrame):
         return _write(target, lambda p: frame.to_parquet(p, index=False, engine="pyarrow"))
     return _write(target, lambda p: _write_batches(frame, p))

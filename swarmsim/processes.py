@@ -34,6 +34,7 @@ from typing import TypeVar
 __all__ = [
     "GUIDE",
     "PRELOAD",
+    "VEHICLE_PRELOAD",
     "cores",
     "forkserver_started",
     "process_pool",
@@ -50,6 +51,10 @@ T = TypeVar("T")
 PRELOAD = ["__main__", "swarmsim.sweep.preload"]
 #: Imported by every forkserver started here before and after its preload: SIGINT ignored
 #: while it imports (a terminal's Ctrl-C reaches it too), then the default handler back.
+#: What the forkserver of a vehicle-level pool imports (:func:`share_range`'s default for
+#: :func:`swarmsim.vehicles.simulate_vehicles`'s task): named here, in a module that imports
+#: little, so that a command can start that forkserver before it imports the vehicle level.
+VEHICLE_PRELOAD = ["__main__", "swarmsim.vehicles.simulate"]
 HOLD_INTERRUPTS = "swarmsim.forkserver.hold"
 RELEASE_INTERRUPTS = "swarmsim.forkserver.release"
 

@@ -101,7 +101,11 @@ start = sp.start_forkserver
 def recording_start(preload=sp.PRELOAD):
     start(preload)
     seen.setdefault("pid", sp._forkserver_pid())
+    seen.setdefault("preload", list(preload))
     seen.setdefault("sweep imported", "swarmsim.sweep" in sys.modules)
+    seen.setdefault("vehicles imported", "swarmsim.vehicles.simulate" in sys.modules)
+    seen.setdefault("pandas imported", "pandas" in sys.modules)
+    seen.setdefault("pids", []).append(sp._forkserver_pid())
 
 if __name__ == "__main__":  # the forkserver imports this file too (its preload's __main__)
     sp.start_forkserver = recording_start
@@ -163,3 +167,45 @@ def test_a_sweep_on_one_worker_starts_no_forkserver(tmp_path):
     got = _command(tmp_path, "sweep", _sweep_file(tmp_path, GOOD), "--workers", "1", "-q")
     assert got["rc"] == 0
     assert "pid" not in got and got["left"] == []
+
+
+VEHICLE_RUN = ("run", "vehicles/case-2-3-floor", "--model", "vehicle", "-R", "6", "--steps", "20")
+
+
+def test_a_vehicle_run_on_two_workers_starts_the_pools_forkserver_first(tmp_path):
+    """``swarmsim run --model vehicle --workers 2`` starts the forkserver before it imports
+    pandas and the vehicle level (0.5-0.6 s of imports that its own then overlap), with the
+    preload the pool asks for; the pool then forks its worker from that forkserver (no
+    second one), which is stopped at the end."""
+    from swarmsim.processes import VEHICLE_PRELOAD
+
+    got = _command(tmp_path, *VEHICLE_RUN, "--workers", "2", "--out", "out")
+    assert got["rc"] == 0
+    assert got["vehicles imported"] is False and got["pandas imported"] is False
+    assert got["preload"] == VEHICLE_PRELOAD
+    assert len(got["pids"]) >= 2 and set(got["pids"]) == {got["pid"]}  # the pool's too
+    assert got["left"] == []
+    assert (tmp_path / "out" / "summary.json").is_file()
+
+
+def test_a_vehicle_run_on_one_worker_starts_no_forkserver(tmp_path):
+    got = _command(tmp_path, *VEHICLE_RUN, "--workers", "1", "--out", "out")
+    assert got["rc"] == 0
+    assert "pid" not in got and got["left"] == []
+
+
+def test_the_vehicle_preload_names_the_module_of_the_pools_task():
+    """The forkserver started early preloads what share_range would have asked for."""
+    import swarmsim.vehicles.simulate as vs
+    from swarmsim.processes import VEHICLE_PRELOAD
+
+    assert ["__main__", vs._run_chunk.__module__] == VEHICLE_PRELOAD
+
+
+def test_a_vehicle_run_refused_by_its_checks_leaves_no_forkserver(tmp_path):
+    """The forkserver starts before the checks of the command line; one that fails them
+    (more workers than CPUs) exits 2 and stops it."""
+    got = _command(tmp_path, *VEHICLE_RUN, "--workers", "4096", "--out", "out")
+    assert got["rc"] == 2
+    assert got["pid"] is not None and got["left"] == []
+    assert not (tmp_path / "out").exists()

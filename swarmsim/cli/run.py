@@ -19,12 +19,14 @@ from swarmsim.cli.common import (
     progress_bar,
     staged_directory,
 )
-from swarmsim.cli.run_rerun import check_rrd_beside_results, record_replicate
 from swarmsim.errors import SwarmsimError
 from swarmsim.io import write_json, write_parquet, write_text
-from swarmsim.memory import MEMORY_SHARE, machine_memory, run_memory
-from swarmsim.recording.inputs import check_rrd_target, check_samples_per_step
 from swarmsim.views import late_disturbances
+
+# Imported where they are used, not here: swarmsim.memory (which loads the aggregate model's
+# plan), swarmsim.cli.run_rerun and swarmsim.recording.inputs (pandas), half a second in all,
+# which a vehicle-level run on several workers spends while its pool's forkserver starts
+# (run).
 
 __all__ = ["register", "run"]
 
@@ -126,6 +128,8 @@ def _check(args: argparse.Namespace) -> None:
     args.samples_per_step = 4 if args.samples_per_step is None else args.samples_per_step
     if args.rerun is not None and not 0 <= args.replicate < args.replicates:
         raise SwarmsimError(f"--replicate = {args.replicate}: must be in 0..{args.replicates - 1}")
+    from swarmsim.recording.inputs import check_rrd_target, check_samples_per_step
+
     check_samples_per_step(args.samples_per_step, "swarmsim run")
     if args.rerun is not None:  # before the simulation, not after it
         check_rrd_target(args.rerun, "swarmsim run", "--rerun")
@@ -197,6 +201,8 @@ def _check_memory(args: argparse.Namespace, scenario, steps: int) -> None:
     everything else that grows with the run) would not fit in MEMORY_SHARE of the machine.
     The vehicle level counts its levels, transit and mass-balance arrays only (its vehicles
     and events are bounded by MAX_FLEET, see swarmsim.vehicles.config)."""
+    from swarmsim.memory import MEMORY_SHARE, machine_memory, run_memory
+
     have = machine_memory()
     if have is None:  # not POSIX: no check
         return
@@ -240,12 +246,26 @@ def simulate(args: argparse.Namespace, scenario, update):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.model == "vehicle" and (args.workers or 1) > 1:
+        from swarmsim.processes import VEHICLE_PRELOAD, forkserver_started
+
+        # the pool's forkserver, started first thing: its imports (0.3-0.5 s) run beside
+        # this command's own (pandas, the scenario's), not after them; a check that fails
+        # stops it
+        with forkserver_started(VEHICLE_PRELOAD):
+            return _checked_run(args)
+    return _checked_run(args)
+
+
+def _checked_run(args: argparse.Namespace) -> int:
     _check(args)
     scenario = load(args.scenario)
     _check_against_scenario(args, scenario)
     out = default_out(args.out, "run", scenario.name)
     check_output_directory(out)  # before the simulation, not after it
     if args.rerun is not None:
+        from swarmsim.cli.run_rerun import check_rrd_beside_results
+
         check_rrd_beside_results(args.rerun, out)
         results_dir.check_file_target(args.rerun, "--rerun")  # another directory's files
         results_dir.will_write(out, args.rerun)  # a recording inside --out is swarmsim's
@@ -290,6 +310,8 @@ def _run(args: argparse.Namespace, scenario, out: Path) -> int:
         write_json(summary, stage / "summary.json")
     rrd = None  # recorded once the results are in place: if it fails, they are complete
     if args.rerun is not None:
+        from swarmsim.cli.run_rerun import record_replicate
+
         rrd = record_replicate(args, out, result, scenario, summary, tables)
     if not args.quiet:
         files = [f"{name}.parquet" for name in tables] + ["summary.json", "scenario.toml"]

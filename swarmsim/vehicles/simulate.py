@@ -9,7 +9,7 @@ from functools import partial
 import numpy as np
 
 from swarmsim.errors import ScenarioError
-from swarmsim.processes import share_range
+from swarmsim.processes import VEHICLE_PRELOAD, share_range
 from swarmsim.rng import replicate_streams
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design, design
@@ -144,7 +144,7 @@ def simulate_vehicles(
             _run_chunk, scenario, config, dsg, seed, steps,
             detail=detail_set, delay_offset=_delay_offset,
         )  # fmt: skip
-        share_range(task, first, replicates, workers, keep)
+        share_range(task, first, replicates, workers, keep, preload=VEHICLE_PRELOAD)
         runs = slots  # every slot filled: share_range covers the range or raises
     wall = time.perf_counter() - t0
     return VehicleResult(
