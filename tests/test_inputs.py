@@ -265,12 +265,12 @@ def test_plot_on_a_broken_summary_is_one_line(tmp_path, capsys, content, words):
 # ---------------------------------------------------------------------- memory
 _MEASURE = """
 import json, resource, sys
-import swarmsim.cli.run as run_mod
+import swarmsim.memory as memory_mod
 from swarmsim.cli.main import main
 from swarmsim.memory import peak_resident_bytes
 
 seen = {}
-real = run_mod.run_memory
+real = memory_mod.run_memory
 
 
 def spy(*args, **kwargs):
@@ -279,7 +279,7 @@ def spy(*args, **kwargs):
     return parts
 
 
-run_mod.run_memory = spy
+memory_mod.run_memory = spy  # swarmsim run imports it from there when it checks
 code = main(sys.argv[1:])
 peak = peak_resident_bytes()  # not ru_maxrss: that starts from the parent's (the test worker's)
 maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
