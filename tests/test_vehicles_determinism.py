@@ -81,7 +81,9 @@ def test_this_process_and_the_pool_share_a_run_bit_for_bit(scenario, tmp_path, m
     real = simulate_module.share_range
     where: dict[int, int] = {}
 
-    def marked(task, first, count, workers, on_done):
+    def marked(task, first, count, workers, on_done, preload=None):
+        # the default preload (None), not the vehicle level's: the wrapped task's module is
+        # this test file, which the forkserver is to import
         def done(a, n, result):
             pid, runs = result
             where.update((r, pid) for r in range(a, a + n))
