@@ -104,6 +104,14 @@ class _Batches:
             slices = min(PROGRESS_UPDATES, max(1, replicates * 2 * n * steps // WORK_PER_UPDATE))
             self.step = max(1, -(-steps // slices))
         self.lock = threading.Lock()
+        from swarmsim.aggregate.kernel import StepTables
+
+        self.tables = StepTables(
+            kern.src, kern.dst, kern.delays, kern.trip_delays, self.h, self.gain, self.delta,
+            kern.norm_kind, kern.theta_max, kern.vehicles, self.flow_i, self.flow_o,
+            self.dist_row, self.dist_i, self.dist_o, kern.compensated, kern.comp_coef,
+            kern.nominal_delays,
+        )  # fmt: skip
 
     def run(self, seeds, a, levels, transit_out, detail_row, u_c, u_a) -> None:
         """Step one batch, replicates ``a .. a + b - 1`` of ``seeds`` (a
@@ -140,6 +148,8 @@ class _Batches:
             hist_i = np.zeros((n, self.hist_len, count))
         transit = np.zeros(count)
         hist_o = np.zeros_like(hist_i)
+        state = kmod.StepState(xi, xo, ring, transit, hist_i, hist_o)
+        out = kmod.StepRecords(levels, transit_out, detail_row, u_c, u_a)
         uni = np.empty((count, block, m), dtype=np.float32)
         actuator = pcg64_seeded(seeds.stream_states("actuator", a, count))
         delay = seeds.generators("delay", a, count) if kern.trip_delays else None
@@ -156,14 +166,7 @@ class _Batches:
                     dly[j, :nb] = kern.delay_law.draw(delay[j], (nb, m))
             for b0 in range(0, nb, self.step):
                 b1 = min(nb, b0 + self.step)
-                step_loop(
-                    t, b0, b1, xi, xo, ring, transit, hist_i, hist_o, uni, dly,
-                    kern.src, kern.dst, kern.delays, kern.trip_delays, self.h, self.gain,
-                    self.delta, kern.norm_kind, kern.theta_max, kern.vehicles,
-                    self.flow_i, self.flow_o, self.dist_row, self.dist_i, self.dist_o,
-                    kern.compensated, kern.comp_coef, kern.nominal_delays,
-                    levels, transit_out, detail_row, u_c, u_a,
-                )  # fmt: skip
+                step_loop(t, b0, b1, state, uni, dly, self.tables, out)
                 if self.progress is not None:
                     with self.lock:  # the callback (a progress bar) is not known to be thread-safe
                         self.progress((b1 - b0) * count)

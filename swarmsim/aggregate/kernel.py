@@ -29,6 +29,8 @@ the actuator's draw) are not written here: it calls their one definition, compil
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -41,7 +43,67 @@ from swarmsim.control.jit import (
 )
 from swarmsim.control.laws import ARCTAN, LINEAR, TANH
 
-__all__ = ["CHUNK_VALUES", "ROW_LANES", "run_block", "run_rows"]
+__all__ = [
+    "CHUNK_VALUES",
+    "ROW_LANES",
+    "StepRecords",
+    "StepState",
+    "StepTables",
+    "run_block",
+    "run_rows",
+]
+
+
+class StepTables(NamedTuple):
+    """What the step loops read and never write, the same for every batch of a run: routes
+    ``e = 0..M-1`` between PPs ``i = 0..N-1``, the laws' parameters, the flows, the
+    disturbances and the compensator (a tuple, so that numba passes it as one argument)."""
+
+    src: np.ndarray  #: (M,) int64, the PP route ``e`` takes material from
+    dst: np.ndarray  #: (M,) int64, the PP it brings the material to
+    delays: np.ndarray  #: (M,) int64, its fixed transit delay (control steps)
+    trip: bool  #: delays drawn per trip (the loops' ``dly``) instead of ``delays``
+    h: np.ndarray  #: (N,) production gain of each PP
+    gain: np.ndarray  #: (M,) guidance gain of each route
+    delta: np.ndarray  #: (M,) its dead zone (units of material)
+    norm_kind: int  #: the normalizer's code (swarmsim.control.laws)
+    theta_max: float  #: the normalizer's parameter
+    vehicles: int  #: the actuator's K per route (1: the actuator (8))
+    flow_i: np.ndarray  #: (N,) exogenous inflow into each input buffer per step (units)
+    flow_o: np.ndarray  #: (N,) exogenous flow into each output buffer per step (units)
+    dist_row: np.ndarray  #: (T+2,) int64, the row of ``dist_i, dist_o`` at each step, or -1
+    dist_i: np.ndarray  #: (K, N) disturbances of the input buffers (units)
+    dist_o: np.ndarray  #: (K, N) disturbances of the output buffers (units)
+    compensated: bool  #: whether any PP has a delay compensator (Procedure 2)
+    #: (N, H+1, 4): PP ``i``'s compensator ``coef`` of
+    #: :func:`~swarmsim.theory.compensator.compensator_output`, identity at lag 0 without one
+    coef: np.ndarray
+    dn: np.ndarray  #: (N,) int64, each PP's nominal delay (0: no compensator)
+
+
+class StepState(NamedTuple):
+    """A batch's state, advanced in place by the step loops. Shapes for ``b`` replicates,
+    innermost (:func:`run_block`); :func:`run_rows` takes the replicates outermost, the
+    same axes otherwise in the same order (``xi`` (b, N), ``ring`` (b, L, N), ``hist_i``
+    (b, N, H))."""
+
+    xi: np.ndarray  #: (N, b) input buffers (units)
+    xo: np.ndarray  #: (N, b) output buffers (units)
+    ring: np.ndarray  #: (L, N, b) material in transit, by the step slot it arrives in
+    transit: np.ndarray  #: (b,) material in transit, in all
+    hist_i: np.ndarray  #: (N, H, b) the compensator's history of input-buffer flows
+    hist_o: np.ndarray  #: (N, H, b) the same for the output buffers
+
+
+class StepRecords(NamedTuple):
+    """What the step loops write for a batch of ``b`` replicates."""
+
+    levels: np.ndarray  #: (b, T+1, 2N) x(t), buffers ``2i`` (input) and ``2i+1`` (output)
+    transit_out: np.ndarray  #: (b, T+1) material in transit at each step
+    detail_row: np.ndarray  #: (b,) int64, the row of ``uc_out, ua_out`` of each, or -1
+    uc_out: np.ndarray  #: (K, T, M) guidance probabilities of the detailed replicates
+    ua_out: np.ndarray  #: (K, T, M) actuator moves of the detailed replicates
+
 
 #: Batches of fewer replicates than this run in :func:`run_rows` (replicates outermost).
 ROW_LANES = 8
@@ -144,63 +206,18 @@ def _compile(laws_digest: str):
     (a closure variable), so an edit of a law recompiles them."""
 
     @njit(cache=True, nogil=True)
-    def run_rows(
-        t0,
-        b0,
-        b1,
-        xi,
-        xo,
-        ring,
-        transit,
-        hist_i,
-        hist_o,
-        uni,
-        dly,
-        src,
-        dst,
-        delays,
-        trip,
-        h,
-        gain,
-        delta,
-        norm_kind,
-        theta_max,
-        vehicles,
-        flow_i,
-        flow_o,
-        dist_row,
-        dist_i,
-        dist_o,
-        compensated,
-        coef,
-        dn,
-        levels,
-        transit_out,
-        detail_row,
-        uc_out,
-        ua_out,
-    ):
+    def run_rows(t0, b0, b1, state, uni, dly, tables, out):
         """The step loop for batches of a few replicates (replicates outermost, state
         ``xi[r, i]``): where a batch has too few replicates to fill the vector loops of
         :func:`run_block` (the large factories of few replicates), their per-loop costs
-        would dominate. Same operations, same order, same bits.
-
-        Advance every replicate through steps ``t0 + b0 .. t0 + b1 - 1`` of a block of draws
-        that starts at step ``t0``, recording ``x(t0+b0+1 .. t0+b1)`` (and ``x(0)``, the state
-        given, when ``t0 + b0 == 0``: the worker threads, not the caller, first touch the
-        output's memory).
-
-        Shapes: ``xi, xo`` (R, N); ``ring`` (R, L, N); ``transit`` (R,); ``hist_i, hist_o``
-        (R, N, H); ``uni`` (R, nb, M) float32 (row ``b`` holds the draws of step ``t0 + b``);
-        ``dly`` (R, nb, M) int64 (trip delays) or empty;
-        ``coef`` (N, H+1, 4): PP ``i``'s compensator ``coef`` of
-        :func:`~swarmsim.theory.compensator.compensator_output`, identity at lag 0 without one,
-        ``dn`` (N,) its nominal delay (0 = none); ``levels`` (R, T+1, 2N); ``transit_out`` (R, T+1);
-        ``dist_row`` (T+1,) index into ``dist_i/dist_o`` (K, N) or -1; ``detail_row`` (R,) row of
-        ``uc_out/ua_out`` (K, T, M) or -1. ``vehicles``: the actuator's K per route (1: the
-        actuator (8)). ``R`` here is the batch's replicate count: every per-replicate array is
-        the batch's slice.
+        would dominate. Same operations, same order, same bits; the arguments are those of
+        :func:`run_block`, the state's arrays in the replicate-outermost layout of
+        :class:`StepState`.
         """
+        xi, xo, ring, transit, hist_i, hist_o = state
+        levels, transit_out, detail_row, uc_out, ua_out = out
+        (src, dst, delays, trip, h, gain, delta, norm_kind, theta_max, vehicles,
+         flow_i, flow_o, dist_row, dist_i, dist_o, compensated, coef, dn) = tables  # fmt: skip
         r_count, n = xi.shape
         m = src.shape[0]
         ring_len = ring.shape[1]
@@ -294,57 +311,22 @@ def _compile(laws_digest: str):
                 transit_out[r, t + 1] = tr
 
     @njit(cache=True, nogil=True, error_model="numpy")
-    def run_block(
-        t0,
-        b0,
-        b1,
-        xi,
-        xo,
-        ring,
-        transit,
-        hist_i,
-        hist_o,
-        uni,
-        dly,
-        src,
-        dst,
-        delays,
-        trip,
-        h,
-        gain,
-        delta,
-        norm_kind,
-        theta_max,
-        vehicles,
-        flow_i,
-        flow_o,
-        dist_row,
-        dist_i,
-        dist_o,
-        compensated,
-        coef,
-        dn,
-        levels,
-        transit_out,
-        detail_row,
-        uc_out,
-        ua_out,
-    ):
+    def run_block(t0, b0, b1, state, uni, dly, tables, out):
         """Advance every replicate of the batch through steps ``t0 + b0 .. t0 + b1 - 1`` of a
         block of draws that starts at step ``t0``, recording ``x(t0+b0+1 .. t0+b1)`` (and
         ``x(0)``, the state given, when ``t0 + b0 == 0``: the worker threads, not the caller,
         first touch the output's memory).
 
-        Shapes (``b`` the batch's replicates, innermost): ``xi, xo`` (N, b); ``ring`` (L, N,
-        b); ``transit`` (b,); ``hist_i, hist_o`` (N, H, b); ``uni`` (b, nb, M) float32 (row
-        ``k`` of a replicate holds its draws of step ``t0 + k``, as its generator made them);
-        ``dly`` (b, nb, M) int64 (trip delays) or unused; ``coef`` (N, H+1, 4): PP ``i``'s
-        compensator ``coef`` of :func:`~swarmsim.theory.compensator.compensator_output`,
-        identity at lag 0 without one, ``dn`` (N,) its nominal delay (0 = none); outputs
-        ``levels`` (b, T+1, 2N), ``transit_out`` (b, T+1); ``dist_row`` (T+1,) index into
-        ``dist_i/dist_o`` (K, N) or -1; ``detail_row`` (b,) row of ``uc_out/ua_out`` (K, T, M)
-        or -1. ``vehicles``: the actuator's K per route (1: the actuator (8)).
+        ``state``: the batch's :class:`StepState`, replicates innermost, advanced in place;
+        ``uni`` (b, nb, M) float32: row ``k`` of a replicate holds its draws of step
+        ``t0 + k``, as its generator made them; ``dly`` (b, nb, M) int64: the trip delays of
+        those steps (read only when ``tables.trip``); ``tables``: the run's
+        :class:`StepTables`; ``out``: the batch's :class:`StepRecords`, written.
         """
+        xi, xo, ring, transit, hist_i, hist_o = state
+        levels, transit_out, detail_row, uc_out, ua_out = out
+        (src, dst, delays, trip, h, gain, delta, norm_kind, theta_max, vehicles,
+         flow_i, flow_o, dist_row, dist_i, dist_o, compensated, coef, dn) = tables  # fmt: skip
         n, lanes = xi.shape
         m = src.shape[0]
         ring_len = ring.shape[0]
