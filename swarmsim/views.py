@@ -19,7 +19,14 @@ if TYPE_CHECKING:
     from swarmsim.scenario.model import Scenario
     from swarmsim.theory.design import Design
 
-__all__ = ["LEVEL_UNITS", "RunResult", "levels_dataarray", "levels_figure", "summary_header"]
+__all__ = [
+    "LEVEL_UNITS",
+    "LevelViews",
+    "RunResult",
+    "levels_dataarray",
+    "levels_figure",
+    "summary_header",
+]
 
 #: Units of every stock level and amount of material.
 LEVEL_UNITS = "units of material"
@@ -74,7 +81,8 @@ def summary_header(result: RunResult) -> dict[str, Any]:
 
 def levels_dataarray(result: RunResult) -> xarray.DataArray:
     """The ``(R, T+1, 2N)`` levels as a DataArray with dims ``("replicate", "step", "pp",
-    "buffer")``: coordinates replicate ``0..R-1``, step ``0..T`` (control steps), pp the PP ids
+    "buffer")``: coordinates replicate the ensemble's indices (``result.replicate_index``), step
+    ``0..T`` (control steps), pp the PP ids
     ``1..N``, buffer ``"input", "output"``; attrs: the design block (as in ``summary.json``)
     and ``scenario``, ``model``, ``seed``, ``units``."""
     import xarray as xr
@@ -117,3 +125,40 @@ def levels_figure(result: RunResult, replicate: int = 0) -> Figure:
         disturbances=result.scenario.disturbances,
         replicate=replicate,
     )
+
+
+class LevelViews:
+    """The views of the stock levels that a run's result offers whichever model made it,
+    mixed into :class:`~swarmsim.aggregate.AggregateResult` and
+    :class:`~swarmsim.vehicles.VehicleResult` (each a :class:`RunResult`)."""
+
+    def to_xarray(self: RunResult) -> xarray.DataArray:
+        """The stock levels as an ``xarray.DataArray`` (units of material).
+
+        Returns
+        -------
+        xarray.DataArray
+            Dims ``("replicate", "step", "pp", "buffer")`` with coordinates replicate
+            (the ensemble's indices, :attr:`replicate_index`), step ``0..T``, pp ``1..N``,
+            buffer ``input``/``output``; ``attrs`` hold the design block of
+            ``summary.json`` and ``scenario``, ``model``, ``seed``, ``units``.
+        """
+        return levels_dataarray(self)
+
+    def plot(self: RunResult, replicate: int = 0) -> Figure:
+        """The figure ``swarmsim plot`` draws for this run: stock levels (units of material)
+        over control steps, replicate ``replicate`` on the left, the ensemble mean with its
+        5-95% band on the right, each disturbance marked.
+
+        Parameters
+        ----------
+        replicate : int
+            The realization drawn on the left (default 0), a position in this result
+            (``0..R-1``).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            A pyplot figure (a notebook shows it; ``plt.close(fig)`` frees it).
+        """
+        return levels_figure(self, replicate)

@@ -11,11 +11,10 @@ import pandas as pd
 
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
-from swarmsim.views import levels_dataarray, levels_figure, summary_header
+from swarmsim.views import LevelViews, summary_header
 
 if TYPE_CHECKING:
-    import xarray
-    from matplotlib.figure import Figure
+    pass
 
 __all__ = ["BATCH_ROWS", "AggregateResult", "levels_frame"]
 
@@ -26,7 +25,7 @@ BATCH_ROWS = 500_000
 
 
 @dataclass(eq=False)
-class AggregateResult:
+class AggregateResult(LevelViews):
     """Result of :func:`simulate_aggregate`.
 
     Attributes
@@ -161,36 +160,6 @@ class AggregateResult:
             ``level`` (float64, units of material); rows by replicate, step, PP, buffer.
         """
         return self.trajectories()
-
-    def to_xarray(self) -> xarray.DataArray:
-        """The stock levels as an ``xarray.DataArray`` (units of material).
-
-        Returns
-        -------
-        xarray.DataArray
-            Dims ``("replicate", "step", "pp", "buffer")`` with coordinates replicate
-            ``0..R-1``, step ``0..T``, pp ``1..N``, buffer ``input``/``output``; ``attrs``
-            hold the design block of ``summary.json`` and ``scenario``, ``model``, ``seed``,
-            ``units``.
-        """
-        return levels_dataarray(self)
-
-    def plot(self, replicate: int = 0) -> Figure:
-        """The figure ``swarmsim plot`` draws for this run: stock levels (units of material)
-        over control steps, replicate ``replicate`` on the left, the ensemble mean with its
-        5-95% band on the right, each disturbance marked.
-
-        Parameters
-        ----------
-        replicate : int
-            The realization drawn on the left (default 0).
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-            A pyplot figure (a notebook shows it; ``plt.close(fig)`` frees it).
-        """
-        return levels_figure(self, replicate)
 
     def summary(self) -> dict:
         """The content of ``summary.json`` as ``swarmsim run`` writes it.

@@ -19,14 +19,12 @@ from swarmsim.vehicles.positions import (
     segments_frame,
 )
 from swarmsim.vehicles.replicate import REASONS, ReplicateRun
-from swarmsim.views import levels_dataarray, levels_figure, summary_header
+from swarmsim.views import LevelViews, summary_header
 
 if TYPE_CHECKING:
     # pandas is imported where a frame is built: the vehicle level's pool workers load this
     # module and build none (pandas is 0.2-0.3 s of a worker's start, swarmsim.processes)
     import pandas as pd
-    import xarray
-    from matplotlib.figure import Figure
 
 __all__ = ["VehicleResult"]
 
@@ -34,7 +32,7 @@ _BUSY = ("loaded", "virtual", "empty", "blocked")
 
 
 @dataclass(eq=False)
-class VehicleResult:
+class VehicleResult(LevelViews):
     """Result of :func:`swarmsim.vehicles.simulate_vehicles`.
 
     Attributes
@@ -235,33 +233,6 @@ class VehicleResult:
         pandas.DataFrame
         """
         return self.trajectories()
-
-    def to_xarray(self) -> xarray.DataArray:
-        """The stock levels at every control step as an ``xarray.DataArray`` (units of
-        material), dims ``("replicate", "step", "pp", "buffer")``, attrs the design block and
-        ``scenario``, ``model``, ``seed``, ``units``.
-
-        Returns
-        -------
-        xarray.DataArray
-        """
-        return levels_dataarray(self)
-
-    def plot(self, replicate: int = 0) -> Figure:
-        """The figure ``swarmsim plot`` draws for this run: stock levels (units of material)
-        over control steps, replicate ``replicate`` and the ensemble.
-
-        Parameters
-        ----------
-        replicate : int
-            The realization drawn on the left (default 0).
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-            A pyplot figure (a notebook shows it; ``plt.close(fig)`` frees it).
-        """
-        return levels_figure(self, replicate)
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict:
