@@ -24,7 +24,8 @@ beside the NumPy reference) is the aggregate suite's row ``case-2-2 R=10000 end 
   measured that instead of the parallel run); beside it, not judged, two independent
   one-worker processes of R/2 each at the same time against 1: what this machine gives two
   processes at all (on these shared 2-core machines each of two runs 5-50% slower than one
-  alone), so that the distance between the two rows is what the pool itself costs;
+  alone): the scale the judged row is read against, not a bound on it (the halves are fixed,
+  the slower one counts; the pool balances its workers but pays for its start);
 * peak memory of 100,000 reduced replicates of case 2-3.
 
 Throughput is in buffer-steps per second, ``R x T x 2N / wall``.
@@ -270,8 +271,9 @@ def run_benchmarks(quick: bool = False) -> list[dict]:
     )
     # Not judged: what this machine gives two processes at once. On these shared 2-core
     # machines two independent processes each run 5-50% slower than one alone, so the
-    # judged ratio stays below 2 by that much whatever the pool does; the distance between
-    # the two rows is what the pool costs (its start, the hand-over of results).
+    # judged ratio stays below 2 by that much whatever the pool does. Not a bound on the
+    # judged row either: the halves are fixed and the slower one counts, while the pool
+    # balances its two workers (and pays for its start).
     rows.append(
         bench_row(
             f"vehicle level R={vr}: two independent halves at once vs 1 (reference)",
