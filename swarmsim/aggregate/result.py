@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -12,9 +11,6 @@ import pandas as pd
 from swarmsim.scenario.model import Scenario
 from swarmsim.theory.design import Design
 from swarmsim.views import LevelViews, summary_header
-
-if TYPE_CHECKING:
-    pass
 
 __all__ = ["BATCH_ROWS", "AggregateResult", "levels_frame"]
 
