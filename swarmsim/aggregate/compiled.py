@@ -104,9 +104,9 @@ class _Batches:
             slices = min(PROGRESS_UPDATES, max(1, replicates * 2 * n * steps // WORK_PER_UPDATE))
             self.step = max(1, -(-steps // slices))
         self.lock = threading.Lock()
-        from swarmsim.aggregate.kernel import StepTables
+        from swarmsim.aggregate import kernel as kmod  # as in run()
 
-        self.tables = StepTables(
+        self.tables = kmod.StepTables(
             kern.src, kern.dst, kern.delays, kern.trip_delays, self.h, self.gain, self.delta,
             kern.norm_kind, kern.theta_max, kern.vehicles, self.flow_i, self.flow_o,
             self.dist_row, self.dist_i, self.dist_o, kern.compensated, kern.comp_coef,
